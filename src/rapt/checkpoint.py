@@ -1,0 +1,153 @@
+"""A checkpoint is one directory that rebuilds the monitor on its own. Loading never unpickles.
+
+    CHECKPOINT/
+      config.json           schema version, model and training config, dim/action names, dt
+      weights.safetensors   network weights and normalisation statistics (float32)
+      calibration.json      gate thresholds (absent until calibrated)
+      history.json          training curve
+      manifest.json         SHA-256 of every file above, verified on load
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rapt._atomic import atomic_path
+from rapt.data.normalize import Normalizer
+from rapt.errors import CheckpointError
+from rapt.model.config import ModelConfig
+
+SCHEMA_VERSION = 1
+FILES = ("config.json", "weights.safetensors", "calibration.json", "history.json")
+NORM_KEYS = ("norm.obs_mean", "norm.obs_std", "norm.act_mean", "norm.act_std")
+
+
+@dataclass
+class Checkpoint:
+    model: ModelConfig
+    weights: dict[str, np.ndarray]
+    obs_norm: Normalizer
+    dim_names: list[str]
+    dt: float
+    act_norm: Normalizer | None = None
+    action_names: list[str] | None = None
+    calibration: dict[str, Any] | None = None
+    history: list[dict[str, Any]] = field(default_factory=list)
+    train_config: dict[str, Any] = field(default_factory=dict)
+
+    def with_calibration(self, calibration: dict[str, Any]) -> Checkpoint:
+        return replace(self, calibration=calibration)
+
+    # ---------------------------------------------------------------- writing
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the directory atomically (a temporary directory renamed into place)."""
+        from safetensors.numpy import save_file
+
+        path = Path(path)
+        tensors = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in self.weights.items()}
+        tensors["norm.obs_mean"], tensors["norm.obs_std"] = self.obs_norm.mean, self.obs_norm.std
+        if self.act_norm is not None:
+            tensors["norm.act_mean"], tensors["norm.act_std"] = self.act_norm.mean, self.act_norm.std
+        config = {
+            "schema_version": SCHEMA_VERSION,
+            "model": self.model.to_dict(),
+            "train": self.train_config,
+            "dim_names": self.dim_names,
+            "action_names": self.action_names,
+            "dt": self.dt,
+        }
+        with atomic_path(path, is_dir=True) as tmp:
+            save_file(tensors, str(tmp / "weights.safetensors"), metadata={"schema_version": "1"})
+            (tmp / "config.json").write_text(json.dumps(config, indent=2))
+            (tmp / "history.json").write_text(json.dumps(self.history))
+            if self.calibration is not None:
+                (tmp / "calibration.json").write_text(json.dumps(self.calibration, indent=2))
+            files = {f: _sha256(tmp / f) for f in FILES if (tmp / f).exists()}
+            manifest = {"schema_version": SCHEMA_VERSION, "files": files}
+            (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2))
+        return path
+
+    # ---------------------------------------------------------------- reading
+    @staticmethod
+    def load(path: str | os.PathLike) -> Checkpoint:
+        """Read and verify a checkpoint directory; every failure names the file and the fix."""
+        from safetensors import SafetensorError
+        from safetensors.numpy import load_file
+
+        path = Path(path)
+        if not path.is_dir():
+            raise CheckpointError(
+                f"{path}: not a checkpoint directory; pass the directory written by 'rapt train'"
+            )
+        manifest = _read_json(path / "manifest.json")
+        version = manifest.get("schema_version")
+        if version != SCHEMA_VERSION:
+            raise CheckpointError(
+                f"{path}: checkpoint schema version {version!r} is not supported (this rapt reads "
+                f"version {SCHEMA_VERSION}); retrain or upgrade rapt-monitor"
+            )
+        for name, digest in manifest.get("files", {}).items():
+            f = path / name
+            if not f.exists():
+                raise CheckpointError(f"{f}: listed in manifest.json but missing")
+            if _sha256(f) != digest:
+                raise CheckpointError(
+                    f"{f}: SHA-256 does not match manifest.json: the file was modified or "
+                    "corrupted; restore it from the original checkpoint"
+                )
+        for required in ("config.json", "weights.safetensors"):
+            if required not in manifest.get("files", {}):
+                raise CheckpointError(f"{path}: manifest.json does not list {required}")
+        config = _read_json(path / "config.json")
+        try:
+            tensors = load_file(str(path / "weights.safetensors"))
+        except (SafetensorError, OSError, ValueError) as exc:
+            raise CheckpointError(
+                f"{path / 'weights.safetensors'}: not a valid safetensors file ({exc})"
+            ) from exc
+        try:
+            model = ModelConfig.from_dict(config["model"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CheckpointError(f"{path / 'config.json'}: bad model config ({exc})") from exc
+        norm = {k: tensors.pop(k) for k in NORM_KEYS if k in tensors}
+        if "norm.obs_mean" not in norm:
+            raise CheckpointError(f"{path / 'weights.safetensors'}: normalisation tensors missing")
+        calib_file = path / "calibration.json"
+        return Checkpoint(
+            model=model,
+            weights=tensors,
+            obs_norm=Normalizer(norm["norm.obs_mean"], norm["norm.obs_std"]),
+            act_norm=Normalizer(norm["norm.act_mean"], norm["norm.act_std"])
+            if "norm.act_mean" in norm
+            else None,
+            dim_names=list(config["dim_names"]),
+            action_names=config.get("action_names"),
+            dt=float(config["dt"]),
+            calibration=_read_json(calib_file) if calib_file.exists() else None,
+            history=_read_json(path / "history.json") if (path / "history.json").exists() else [],
+            train_config=config.get("train", {}),
+        )
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise CheckpointError(f"{path}: missing; the checkpoint is incomplete") from exc
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"{path}: not valid JSON ({exc})") from exc

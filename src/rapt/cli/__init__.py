@@ -1,0 +1,1 @@
+"""The ``rapt`` command line."""

@@ -1,0 +1,202 @@
+"""``rapt``: train, calibrate, evaluate and inspect deployment monitors."""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+
+import typer
+
+from rapt.cli._common import console, dump_json, friendly, metrics_table
+
+app = typer.Typer(
+    help="rapt-monitor: calibrated out-of-distribution monitoring for learned robot policies.",
+    no_args_is_help=True,
+    add_completion=False,
+)
+
+
+class Objective(str, Enum):
+    reconstruction = "reconstruction"
+    forward_dynamics = "forward_dynamics"
+
+
+class Mode(str, Enum):
+    envelope = "envelope"
+    target_far = "target_far"
+
+
+def _gate_config(mode: Mode, target_far: float, k_local: float, k_global: float, use_range: bool,
+                 warmup: int):
+    from rapt.calibrate import GateConfig
+
+    return GateConfig(k_local=k_local, k_global=k_global, use_range=use_range,
+                      mode=mode.value, target_far=target_far, warmup_steps=warmup)
+
+
+@app.command()
+@friendly
+def train(
+    data: Path = typer.Argument(..., help="Nominal episodes (.npz, .h5, .parquet or CSV directory)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Checkpoint directory to write."),
+    preset: str = typer.Option("cpu", help="Network size: paper, cpu or tiny."),
+    objective: Objective = typer.Option(Objective.reconstruction, help="What the model predicts."),
+    max_updates: int = typer.Option(2000, help="Upper bound on optimiser updates."),
+    batch_size: int = typer.Option(32, help="Windows per update."),
+    window: int = typer.Option(64, help="Steps per training window (after burn-in)."),
+    lr: float = typer.Option(1e-3, help="AdamW learning rate."),
+    seed: int = typer.Option(0, help="Seed for the split, initialisation and sampling."),
+    resume: bool = typer.Option(False, help="Continue from the training state in --out."),
+    calibrate: bool = typer.Option(True, help="Calibrate on the held-out calibration split."),
+) -> None:
+    """Train a monitor on nominal episodes; splits train / validation / calibration by episode."""
+    from rapt.calibrate.apply import calibrate_checkpoint
+    from rapt.data import Episodes, split_episodes
+    from rapt.model import parameter_count
+    from rapt.model import preset as make_preset
+    from rapt.train.config import TrainConfig
+    from rapt.train.trainer import train_model
+
+    eps = Episodes.load(data).nominal()
+    cfg = TrainConfig(max_updates=max_updates, batch_size=batch_size, window=window, lr=lr, seed=seed)
+    split = split_episodes(eps, (1 - cfg.val_fraction - cfg.calib_fraction, cfg.val_fraction,
+                                 cfg.calib_fraction), seed=seed)
+    model = make_preset(preset, eps.obs_dim, eps.action_dim, objective=objective.value)
+    console.print(f"{len(eps)} nominal episodes ({eps.n_steps} steps): train {len(split.train)}, "
+                  f"val {len(split.val)}, calib {len(split.calib)}; preset {preset} "
+                  f"({parameter_count(model):,} parameters), objective {objective.value}")
+    ckpt = train_model(split.train, split.val, model, cfg, out_dir=out, resume=resume)
+    if calibrate:
+        ckpt, cal = calibrate_checkpoint(ckpt, split.calib)
+    ckpt.save(out)
+    console.print(f"best validation NLL {ckpt.train_config['best_val_nll']:.4f} after "
+                  f"{ckpt.train_config['updates']} updates; checkpoint written to {out}")
+
+
+@app.command("calibrate")
+@friendly
+def calibrate_cmd(
+    checkpoint: Path = typer.Argument(..., help="Checkpoint directory."),
+    nominal: Path = typer.Argument(..., help="Verified nominal episodes (sim batch or real logs)."),
+    mode: Mode = typer.Option(Mode.envelope, help="envelope: max + k*sigma; target_far: also "
+                              "set the operating point for a target episode false-alarm rate."),
+    target_far: float = typer.Option(0.005, help="Episode false-alarm rate for target_far mode."),
+    k_local: float = typer.Option(5.0, help="Per-dimension margin in sigmas."),
+    k_global: float = typer.Option(3.0, help="Global margin in sigmas."),
+    use_range: bool = typer.Option(True, "--range/--no-range", help="Include the range gate."),
+    warmup: int = typer.Option(5, help="Steps after reset with the model gates masked."),
+    out: Path | None = typer.Option(None, help="Write to another directory (default: in place)."),
+) -> None:
+    """Refit the gate thresholds on nominal data without retraining."""
+    from rapt.calibrate.apply import calibrate_checkpoint
+    from rapt.checkpoint import Checkpoint
+    from rapt.data import Episodes
+
+    ckpt = Checkpoint.load(checkpoint)
+    eps = Episodes.load(nominal)
+    cfg = _gate_config(mode, target_far, k_local, k_global, use_range, warmup)
+    ckpt, cal = calibrate_checkpoint(ckpt, eps, cfg)
+    ckpt.save(out or checkpoint)
+    rep = cal.report
+    console.print(f"calibrated on {rep['n_episodes']} episodes ({rep['seconds']:.0f} s, "
+                  f"{rep['n_steps']} scored steps) -> {out or checkpoint}")
+    if "achieved_far" in rep:
+        console.print(f"episode false-alarm rate {rep['achieved_far']:.4f} on {rep['far_episodes']} "
+                      f"held-out episodes; {rep['far_confidence']:.0%} upper bound "
+                      f"{rep['far_upper_bound']:.4f}")
+        if "warning" in rep:
+            console.print(f"[yellow]warning:[/] {rep['warning']}")
+
+
+@app.command()
+@friendly
+def evaluate(
+    checkpoint: Path = typer.Argument(..., help="Calibrated checkpoint directory."),
+    data: Path = typer.Argument(..., help="Labelled episodes (nominal and anomalous)."),
+    json_out: Path | None = typer.Option(None, "--json", help="Write the metrics as JSON here."),
+    fpr: float = typer.Option(0.005, help="Episode FPR for the Safety Score."),
+) -> None:
+    """Score labelled episodes and print AUROC, Safety Score, delays and confusion counts."""
+    from rapt.checkpoint import Checkpoint
+    from rapt.data import Episodes
+    from rapt.evaluate.report import evaluate as run_eval
+
+    result = run_eval(Checkpoint.load(checkpoint), Episodes.load(data), fpr=fpr)
+    result["safety_score"]["target_fpr"] = fpr
+    console.print(metrics_table(result, f"{checkpoint} on {data}"))
+    if json_out:
+        from rapt._atomic import atomic_path
+
+        with atomic_path(json_out) as tmp:
+            tmp.write_text(dump_json(result))
+        console.print(f"metrics written to {json_out}")
+
+
+@app.command()
+@friendly
+def info(checkpoint: Path = typer.Argument(..., help="Checkpoint directory.")) -> None:
+    """Summarise a checkpoint: model, data layout, training and calibration."""
+    from rapt.checkpoint import Checkpoint
+    from rapt.model import parameter_count
+
+    ck = Checkpoint.load(checkpoint)
+    m = ck.model
+    console.print(f"[bold]{checkpoint}[/]")
+    console.print(f"model: {m.objective}, embed {m.embed_dim}, {m.n_blocks} blocks/side, latent "
+                  f"{m.latent_dim}, {parameter_count(m):,} parameters")
+    console.print(f"observation: {m.obs_dim} dims at {1 / ck.dt:g} Hz; actions: {m.action_dim}")
+    console.print(f"dims: {', '.join(ck.dim_names[:8])}{' ...' if len(ck.dim_names) > 8 else ''}")
+    if ck.history:
+        h = ck.history[-1]
+        console.print(f"training: {ck.train_config.get('updates')} updates, best val NLL "
+                      f"{ck.train_config.get('best_val_nll', float('nan')):.4f}, {h['seconds']:.0f} s")
+    if ck.calibration is None:
+        console.print("calibration: [yellow]none[/] (run 'rapt calibrate')")
+    else:
+        c = ck.calibration
+        console.print(f"calibration: {c['config']['mode']} on {c['report']['n_episodes']} episodes, "
+                      f"k_local {c['config']['k_local']}, k_global {c['config']['k_global']}, "
+                      f"range {'on' if c['config']['use_range'] else 'off'}, risk scale "
+                      f"{c['risk_scale']:.3f}")
+
+
+@app.command()
+@friendly
+def synth(
+    out: Path = typer.Argument(..., help="Episode file to write (.npz, .h5, .parquet or directory)."),
+    episodes: int = typer.Option(100, help="Number of episodes."),
+    seconds: float = typer.Option(10.0, help="Episode length in seconds."),
+    faults: str = typer.Option("none", help="none, all, bias, freeze, scale or gain."),
+    seed: int = typer.Option(0, help="Seed; episode i depends only on (seed, i)."),
+) -> None:
+    """Generate the synthetic coupled-oscillator system (for trying rapt without a simulator)."""
+    from rapt.data.synthetic import generate_oscillators
+
+    eps = generate_oscillators(episodes, seconds, faults, seed=seed)
+    eps.save(out)
+    console.print(f"{len(eps)} episodes ({eps.n_steps} steps, {eps.obs_dim} dims) -> {out}")
+
+
+@app.command()
+@friendly
+def demo(
+    out: Path = typer.Option(Path("runs/demo"), help="Where to write data and the checkpoint."),
+    synthetic: bool = typer.Option(False, help="Use the synthetic system instead of the G1 simulator."),
+    quick: bool = typer.Option(False, help="A smaller run (for smoke tests)."),
+) -> None:
+    """The main job: collect nominal data, train, calibrate, run faulted episodes, print results."""
+    from rapt.demo import run_demo
+
+    run_demo(out, synthetic=synthetic, quick=quick)
+
+
+try:  # the simulator commands need the sim extra; the rest of the CLI works without it
+    from rapt.cli.sim import app as _sim_app
+
+    app.add_typer(_sim_app, name="sim", help="G1 MuJoCo simulation: assets, collection, playback.")
+except ImportError:  # pragma: no cover
+    pass
+
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,101 @@
+"""The network's configuration and presets (torch-free: the runtime reads it too)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Literal
+
+from rapt.errors import ConfigError
+
+Objective = Literal["reconstruction", "forward_dynamics"]
+OBJECTIVES = ("reconstruction", "forward_dynamics")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Residual state encoder -> GRU -> latent bottleneck -> residual decoder -> Gaussian head."""
+
+    obs_dim: int
+    """D, number of observation dimensions."""
+    action_dim: int = 0
+    """A, number of action dimensions (needed by the forward-dynamics objective)."""
+    objective: Objective = "reconstruction"
+    """``reconstruction`` scores o_t from o_<=t; ``forward_dynamics`` predicts o_t from (o_<t, a_<t)."""
+    embed_dim: int = 256
+    """Width of the encoder, GRU and decoder."""
+    n_blocks: int = 4
+    """Residual MLP blocks on each side of the GRU."""
+    latent_compression: float = 0.25
+    """Fraction of the width removed by the bottleneck: latent = round(embed_dim * (1 - c))."""
+    residual: bool = True
+    """Skip connections in the blocks (off only for the ablation)."""
+    recurrent: bool = True
+    """GRU temporal bridge; off replaces it by a per-step layer (ablation)."""
+    logvar_min: float = -8.0
+    """Soft lower clamp of the predicted log-variance (normalised units)."""
+    logvar_max: float = 4.0
+    """Soft upper clamp of the predicted log-variance."""
+
+    def __post_init__(self) -> None:
+        if self.objective not in OBJECTIVES:
+            raise ConfigError(f"objective={self.objective!r}; choose one of {OBJECTIVES}")
+        if self.obs_dim < 1:
+            raise ConfigError(f"obs_dim={self.obs_dim}; need at least one observation dimension")
+        if self.objective == "forward_dynamics" and self.action_dim < 1:
+            raise ConfigError(
+                "objective='forward_dynamics' needs actions (action_dim=0); record actions or use "
+                "objective='reconstruction'"
+            )
+        if self.embed_dim < 4 or self.n_blocks < 0:
+            raise ConfigError(f"embed_dim={self.embed_dim}, n_blocks={self.n_blocks} are too small")
+        if not 0.0 <= self.latent_compression < 1.0:
+            raise ConfigError(f"latent_compression={self.latent_compression}; must be in [0, 1)")
+        if not self.logvar_min < self.logvar_max:
+            raise ConfigError("logvar_min must be below logvar_max")
+
+    @property
+    def latent_dim(self) -> int:
+        return max(1, round(self.embed_dim * (1.0 - self.latent_compression)))
+
+    @property
+    def input_dim(self) -> int:
+        """Width of the network input x_t: normalised obs, plus normalised action for dynamics."""
+        return self.obs_dim + (self.action_dim if self.objective == "forward_dynamics" else 0)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> ModelConfig:
+        known = {f.name for f in fields(ModelConfig)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"unknown model config keys {unknown}; known: {sorted(known)}")
+        return ModelConfig(**d)
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {"embed_dim": 256, "n_blocks": 4, "latent_compression": 0.25},
+    "cpu": {"embed_dim": 96, "n_blocks": 2, "latent_compression": 0.25},
+    "tiny": {"embed_dim": 32, "n_blocks": 1, "latent_compression": 0.25},
+}
+
+
+def preset(name: str, obs_dim: int, action_dim: int = 0, **overrides: Any) -> ModelConfig:
+    """A named preset (``paper``, ``cpu``, ``tiny``) for the given data shape."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
+    return ModelConfig(obs_dim=obs_dim, action_dim=action_dim, **{**PRESETS[name], **overrides})
+
+
+def parameter_count(cfg: ModelConfig) -> int:
+    """Number of trainable parameters, computed from the architecture alone."""
+    e, lat, n = cfg.embed_dim, cfg.latent_dim, cfg.n_blocks
+    block = 2 * e + 2 * (e * e + e)  # LayerNorm + two linear layers
+    count = cfg.input_dim * e + e  # input projection
+    count += n * block  # encoder
+    count += 2 * (3 * e * e + 3 * e) if cfg.recurrent else e * e + e
+    count += e * lat + lat + lat * e + e  # bottleneck in and out
+    count += n * block  # decoder
+    count += 2 * e + e * 2 * cfg.obs_dim + 2 * cfg.obs_dim  # final norm + head
+    return count

@@ -1,0 +1,170 @@
+"""Streaming monitors: :class:`BatchMonitor` for N parallel streams, :class:`Monitor` for one.
+
+Never raises inside the control loop: bad input (NaN, Inf, wrong shape) gives a flagged verdict,
+the stream keeps its recurrent state, and the next good step is scored normally.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from rapt.calibrate.gates import Calibration
+from rapt.checkpoint import Checkpoint
+from rapt.errors import NotFittedError
+from rapt.monitor.scorer import Scorer
+from rapt.monitor.verdict import Verdict
+
+
+@dataclass
+class BatchVerdict:
+    """Decisions for N streams; arrays have leading dimension N."""
+
+    is_anomaly: np.ndarray  # (N,) bool
+    risk: np.ndarray  # (N,) float
+    local: np.ndarray  # (N,) gate risks
+    global_: np.ndarray
+    range_: np.ndarray
+    scores: np.ndarray  # (N, D)
+    warmup: np.ndarray  # (N,) bool
+    scored: np.ndarray  # (N,) bool: the model gates were evaluated
+    bad_input: np.ndarray  # (N,) bool
+    reason: list[str | None]
+
+
+class BatchMonitor:
+    """Monitor N parallel environments, with per-environment resets."""
+
+    def __init__(self, scorer: Scorer, calibration: Calibration, num_envs: int = 1) -> None:
+        self.scorer = scorer
+        self.calibration = calibration
+        self.num_envs = num_envs
+        self.dim_names = scorer.ckpt.dim_names
+        self.state = scorer.init_state(num_envs)
+        self._dims = scorer.obs_dim
+        self._adims = scorer.cfg.action_dim if scorer.dynamics else 0
+        self._safe_obs = scorer.mean.astype(np.float32)
+        self._safe_act = scorer.a_mean if scorer.a_mean is not None else None
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, num_envs: int = 1) -> BatchMonitor:
+        ckpt = Checkpoint.load(path)
+        if ckpt.calibration is None:
+            raise NotFittedError(
+                f"{path}: checkpoint is not calibrated; run 'rapt calibrate {path} NOMINAL_DATA'"
+            )
+        return cls(Scorer(ckpt), Calibration.from_dict(ckpt.calibration), num_envs)
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Reset all streams, or those where ``mask`` (N,) is True."""
+        self.state.reset(None if mask is None else np.asarray(mask, bool))
+
+    def _check(self, x, width: int, what: str) -> tuple[np.ndarray, np.ndarray, list[str | None]]:
+        n = self.num_envs
+        reasons: list[str | None] = [None] * n
+        try:
+            arr = np.asarray(x, dtype=np.float32)
+        except (TypeError, ValueError):
+            arr = None
+        if arr is None or arr.shape not in ((n, width), (width,) if n == 1 else (n, width)):
+            shape = None if arr is None else arr.shape
+            msg = f"{what} has shape {shape}; expected ({n}, {width})"
+            return np.zeros((n, width), np.float32), np.ones(n, bool), [msg] * n
+        arr = arr.reshape(n, width)
+        bad = ~np.isfinite(arr).all(axis=1)
+        for i in np.flatnonzero(bad):
+            j = np.flatnonzero(~np.isfinite(arr[i]))
+            kind = "NaN" if np.isnan(arr[i, j]).any() else "Inf"
+            reasons[i] = f"{what} has {kind} in {len(j)} dimension(s), first index {int(j[0])}"
+        return arr, bad, reasons
+
+    def step(self, obs, actions=None, reset: np.ndarray | None = None) -> BatchVerdict:
+        """Score one step of every stream. obs: (N, D) physical units, actions: (N, A)."""
+        if reset is not None:
+            self.reset(reset)
+        obs, bad, reasons = self._check(obs, self._dims, "obs")
+        if self._adims:
+            if actions is None:
+                act, abad = np.zeros((self.num_envs, self._adims), np.float32), np.ones(self.num_envs, bool)
+                areasons = ["action missing: the forward-dynamics monitor needs step(obs, action)"] * self.num_envs
+            else:
+                act, abad, areasons = self._check(actions, self._adims, "action")
+            reasons = [r or a for r, a in zip(reasons, areasons)]
+            bad = bad | abad
+        else:
+            act = None
+        if bad.any():  # keep the arithmetic finite; those rows are flagged and not applied
+            obs = np.where(bad[:, None], self._safe_obs, obs)
+            if act is not None:
+                act = np.where(bad[:, None], self._safe_act, act)
+        t_before = self.state.t.copy()
+        scores, valid = self.scorer.step(obs, act, self.state, active=~bad)
+        cal = self.calibration
+        warm = t_before < cal.config.warmup_steps
+        valid &= ~warm
+        local, glob, rng = cal.risks(scores, obs)
+        scale = cal.risk_scale
+        l_max = np.where(valid, local.max(axis=1), 0.0) / scale
+        g = np.where(valid, glob, 0.0) / scale
+        r_max = rng.max(axis=1) / scale
+        risk = np.maximum(np.maximum(l_max, g), r_max)
+        risk = np.where(bad, np.inf, risk)
+        return BatchVerdict(
+            is_anomaly=(risk > 1.0) | bad,
+            risk=risk,
+            local=l_max,
+            global_=g,
+            range_=r_max,
+            scores=scores,
+            warmup=warm,
+            scored=valid,
+            bad_input=bad,
+            reason=reasons,
+        )
+
+
+class Monitor:
+    """The streaming monitor for one robot: ``reset()``, then ``step(obs, action)`` at 50 Hz."""
+
+    def __init__(self, batch: BatchMonitor) -> None:
+        if batch.num_envs != 1:
+            raise ValueError("Monitor wraps a single-stream BatchMonitor")
+        self._batch = batch
+        self.dim_names = batch.dim_names
+        self.calibration = batch.calibration
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike) -> Monitor:
+        """Load a calibrated checkpoint directory (see :mod:`rapt.checkpoint`)."""
+        return cls(BatchMonitor.from_checkpoint(path, num_envs=1))
+
+    def reset(self) -> None:
+        """Start a new episode: clears the recurrent state and the warm-up counter."""
+        self._batch.reset()
+
+    def step(self, obs, action=None) -> Verdict:
+        """Score one observation (D,) with the action (A,) taken after it (dynamics objective)."""
+        t = int(self._batch.state.t[0])
+        try:
+            v = self._batch.step(obs, None if action is None else action)
+        except Exception as exc:  # the control loop must never see an exception
+            return Verdict(t, True, float("inf"), {}, (), np.zeros(len(self.dim_names), np.float32),
+                           data_quality=f"monitor error: {type(exc).__name__}: {exc}")
+        scale = self.calibration.risk_scale
+        triggered: tuple[str, ...] = ()
+        if v.is_anomaly[0] and not v.bad_input[0]:
+            local, _, rng = self.calibration.risks(v.scores[0], np.asarray(obs, np.float32).reshape(-1))
+            fired = (rng / scale > 1.0) | ((local / scale > 1.0) & v.scored[0])
+            triggered = tuple(self.dim_names[i] for i in np.flatnonzero(fired))
+        return Verdict(
+            t=t,
+            is_anomaly=bool(v.is_anomaly[0]),
+            risk=float(v.risk[0]),
+            gates={"local": float(v.local[0]), "global": float(v.global_[0]), "range": float(v.range_[0])},
+            triggered=triggered,
+            scores=v.scores[0],
+            warmup=bool(v.warmup[0]),
+            data_quality=v.reason[0],
+        )

@@ -1,0 +1,147 @@
+"""Per-dimension NLL scores l_{t,i} from the torch-free network, streaming or offline.
+
+Both the streaming monitor and offline scoring call :meth:`Scorer.step`, so a streamed episode
+gets the same scores as the same episode scored in a batch.
+
+Objectives, at step t with observation o_t and action a_t:
+
+* reconstruction: x_t = norm(o_t); the network's (mu, log_var) describe o_t itself.
+* forward dynamics: the prediction made at step t-1 from (o_{t-1}, a_{t-1}) describes o_t;
+  then x_t = [norm(o_t), norm(a_t)] makes the prediction for o_{t+1}. Step 0 has no prediction
+  and is not scored (``valid`` False).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rapt.checkpoint import Checkpoint
+from rapt.data.episodes import Episodes
+from rapt.errors import DataError
+from rapt.monitor.runtime import NumpyNet, gaussian_nll
+
+
+@dataclass
+class ScorerState:
+    """Recurrent state of B streams."""
+
+    h: np.ndarray  # (B, E)
+    pred_mu: np.ndarray  # (B, D) forward dynamics: prediction for the next observation
+    pred_lv: np.ndarray  # (B, D)
+    has_pred: np.ndarray  # (B,) bool
+    t: np.ndarray  # (B,) int64, steps since reset
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        sel = slice(None) if mask is None else mask
+        self.h[sel] = 0.0
+        self.pred_mu[sel] = 0.0
+        self.pred_lv[sel] = 0.0
+        self.has_pred[sel] = False
+        self.t[sel] = 0
+
+
+class Scorer:
+    """Normalisation + network + NLL for one checkpoint."""
+
+    def __init__(self, ckpt: Checkpoint) -> None:
+        self.ckpt = ckpt
+        self.cfg = ckpt.model
+        self.net = NumpyNet(ckpt.model, ckpt.weights)
+        self.mean, self.std = ckpt.obs_norm.mean, ckpt.obs_norm.std
+        self.dynamics = ckpt.model.objective == "forward_dynamics"
+        if self.dynamics and ckpt.act_norm is None:
+            raise DataError("forward-dynamics checkpoint has no action normalisation")
+        self.a_mean = ckpt.act_norm.mean if ckpt.act_norm is not None else None
+        self.a_std = ckpt.act_norm.std if ckpt.act_norm is not None else None
+
+    @property
+    def obs_dim(self) -> int:
+        return self.cfg.obs_dim
+
+    def init_state(self, batch: int) -> ScorerState:
+        d, e = self.cfg.obs_dim, self.cfg.embed_dim
+        return ScorerState(
+            h=np.zeros((batch, e), np.float32),
+            pred_mu=np.zeros((batch, d), np.float32),
+            pred_lv=np.zeros((batch, d), np.float32),
+            has_pred=np.zeros(batch, bool),
+            t=np.zeros(batch, np.int64),
+        )
+
+    def step(
+        self,
+        obs: np.ndarray,
+        actions: np.ndarray | None,
+        state: ScorerState,
+        active: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Score one step of B streams; updates ``state`` in place where ``active``.
+
+        obs: (B, D) physical units; actions: (B, A) or None. Streams not ``active`` (bad input)
+        keep their state. Returns scores (B, D) float32 and valid (B,) bool.
+        """
+        z = (obs - self.mean) / self.std
+        if self.dynamics:
+            valid = state.has_pred.copy()
+            scores = gaussian_nll(z, state.pred_mu, state.pred_lv)
+            za = (actions - self.a_mean) / self.a_std
+            mu, lv, h = self.net.step(np.concatenate([z, za], axis=1).astype(np.float32), state.h)
+        else:
+            mu, lv, h = self.net.step(z.astype(np.float32), state.h)
+            scores = gaussian_nll(z, mu, lv)
+            valid = np.ones(obs.shape[0], bool)
+        sel = np.ones(obs.shape[0], bool) if active is None else active
+        state.h[sel] = h[sel]
+        if self.dynamics:
+            state.pred_mu[sel], state.pred_lv[sel] = mu[sel], lv[sel]
+            state.has_pred[sel] = True
+        state.t[sel] += 1
+        return scores.astype(np.float32), valid & sel
+
+    def score_episodes(
+        self, episodes: Episodes, batch_size: int = 256
+    ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Offline scores of every episode: a list of (scores (T, D), obs (T, D), valid (T,))."""
+        self.check_layout(episodes)
+        out = []
+        for start in range(0, len(episodes), batch_size):
+            idx = range(start, min(start + batch_size, len(episodes)))
+            lengths = [episodes.obs[i].shape[0] for i in idx]
+            t_max, b = max(lengths), len(lengths)
+            obs = np.zeros((b, t_max, self.obs_dim), np.float32)
+            act = np.zeros((b, t_max, episodes.action_dim), np.float32) if self.dynamics else None
+            for k, i in enumerate(idx):
+                obs[k, : lengths[k]] = episodes.obs[i]
+                if act is not None:
+                    act[k, : lengths[k]] = episodes.actions[i]  # type: ignore[index]
+            state = self.init_state(b)
+            scores = np.zeros_like(obs)
+            valid = np.zeros((b, t_max), bool)
+            for t in range(t_max):
+                scores[:, t], valid[:, t] = self.step(obs[:, t], None if act is None else act[:, t], state)
+            for k, i in enumerate(idx):
+                n = lengths[k]
+                out.append((scores[k, :n].copy(), episodes.obs[i], valid[k, :n].copy()))
+        return out
+
+    def check_layout(self, episodes: Episodes) -> None:
+        """The episodes must carry the checkpoint's dimensions, in its order."""
+        names = self.ckpt.dim_names
+        if episodes.dim_names != names:
+            missing = [n for n in names if n not in episodes.dim_names][:5]
+            raise DataError(
+                f"{episodes.source}: observation layout differs from the checkpoint's "
+                f"({len(episodes.dim_names)} vs {len(names)} dimensions; missing {missing}); "
+                "record the same dimensions in the same order"
+            )
+        if self.dynamics and episodes.actions is None:
+            raise DataError(
+                f"{episodes.source}: the forward-dynamics monitor needs actions, none recorded"
+            )
+        if self.dynamics and episodes.action_dim != self.cfg.action_dim:
+            raise DataError(
+                f"{episodes.source}: {episodes.action_dim} action dimensions, the checkpoint "
+                f"expects {self.cfg.action_dim}"
+            )

@@ -1,0 +1,67 @@
+"""Training configuration."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+from rapt.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How the network is fitted to nominal episodes.
+
+    Windows: each update draws ``batch_size`` windows of ``burn_in + window`` steps from the
+    training episodes and starts the GRU from zero. The first ``burn_in`` steps only warm the
+    hidden state (no loss) so that the loss is taken on states like those met in deployment,
+    where the monitor has run since reset; windows that start at step 0 keep the loss on every
+    step, since a zero state is then exact. This avoids carrying state across shuffled batches
+    (which would tie the batch order to the episode order) at the cost of burn-in compute.
+    """
+
+    max_updates: int = 2000
+    """Upper bound on optimiser updates."""
+    batch_size: int = 32
+    """Windows per update."""
+    window: int = 64
+    """Steps per window on which the loss is taken."""
+    burn_in: int = 32
+    """Steps before each window that only warm the hidden state."""
+    start_fraction: float = 0.1
+    """Fraction of windows that start at an episode's first step."""
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    grad_clip: float = 1.0
+    input_noise: float = 0.05
+    """Std of Gaussian noise added to the normalised input (denoising)."""
+    eval_every: int = 100
+    """Updates between validation passes."""
+    patience: int = 5
+    """Validation passes without improvement before stopping early."""
+    seed: int = 0
+    threads: int = 0
+    """torch intra-op threads (0 keeps torch's default)."""
+    val_fraction: float = 0.15
+    calib_fraction: float = 0.15
+
+    def __post_init__(self) -> None:
+        for name in ("max_updates", "batch_size", "window", "eval_every", "patience"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name}={getattr(self, name)}; must be >= 1")
+        if self.burn_in < 0:
+            raise ConfigError(f"burn_in={self.burn_in}; must be >= 0")
+        if not 0 <= self.start_fraction <= 1:
+            raise ConfigError(f"start_fraction={self.start_fraction}; must be in [0, 1]")
+        if self.lr <= 0:
+            raise ConfigError(f"lr={self.lr}; must be > 0")
+        if not (0 < self.val_fraction < 1 and 0 < self.calib_fraction < 1):
+            raise ConfigError("val_fraction and calib_fraction must be in (0, 1)")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> TrainConfig:
+        known = {f.name for f in fields(TrainConfig)}
+        return TrainConfig(**{k: v for k, v in d.items() if k in known})

@@ -1,0 +1,143 @@
+"""Fit the network to nominal episodes by Gaussian negative log-likelihood."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rapt.checkpoint import Checkpoint
+from rapt.data.episodes import Episodes
+from rapt.data.normalize import Normalizer
+from rapt.errors import DataError
+from rapt.model.config import ModelConfig
+from rapt.model.network import RaptNet, gaussian_nll
+from rapt.train.config import TrainConfig
+from rapt.train.state import load_state, save_state
+from rapt.train.windows import WindowSampler
+
+
+def _normalised(eps: Episodes, obs_norm: Normalizer, act_norm: Normalizer | None):
+    z = [obs_norm(o) for o in eps.obs]
+    za = [act_norm(a) for a in eps.actions] if act_norm is not None and eps.actions else None
+    return z, za
+
+
+def _padded(sampler: WindowSampler) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    t_max, b = int(sampler.lengths.max()), len(sampler.inputs)
+    x = np.zeros((b, t_max, sampler.inputs[0].shape[1]), np.float32)
+    y = np.zeros((b, t_max, sampler.targets[0].shape[1]), np.float32)
+    m = np.zeros((b, t_max), np.float32)
+    for i, (xi, yi) in enumerate(zip(sampler.inputs, sampler.targets)):
+        x[i, : len(xi)], y[i, : len(yi)], m[i, : len(xi)] = xi, yi, 1.0
+    return torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(m)
+
+
+@torch.no_grad()
+def evaluate_nll(net: RaptNet, data: tuple[torch.Tensor, torch.Tensor, torch.Tensor], chunk: int = 64) -> float:
+    """Mean per-dimension NLL over whole episodes run from a zero state (as deployed)."""
+    net.eval()
+    x, y, m = data
+    total, count = 0.0, 0.0
+    for s in range(0, x.shape[0], chunk):
+        mu, lv, _ = net(x[s : s + chunk])
+        nll = gaussian_nll(y[s : s + chunk], mu, lv).mean(-1)
+        total += float((nll * m[s : s + chunk]).sum())
+        count += float(m[s : s + chunk].sum())
+    net.train()
+    return total / max(count, 1.0)
+
+
+def train_model(
+    train: Episodes,
+    val: Episodes,
+    model_cfg: ModelConfig,
+    cfg: TrainConfig | None = None,
+    out_dir: str | Path | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> Checkpoint:
+    """Train on ``train``, early-stop on ``val``; returns an uncalibrated checkpoint of the best model.
+
+    With ``out_dir`` the training state is saved at every validation pass, and ``resume=True``
+    continues from it (same result as an uninterrupted run, up to floating-point reordering).
+    """
+    cfg = cfg or TrainConfig()
+    train.check_finite()
+    val.check_finite()
+    dynamics = model_cfg.objective == "forward_dynamics"
+    if dynamics and (train.actions is None or val.actions is None):
+        raise DataError(f"{train.source}: forward dynamics needs actions in the training data")
+    torch.manual_seed(cfg.seed)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    rng = np.random.default_rng(cfg.seed)
+    obs_norm = Normalizer.fit(train.obs)
+    act_norm = Normalizer.fit(train.actions) if train.actions is not None else None
+    z, za = _normalised(train, obs_norm, act_norm)
+    sampler = WindowSampler(z, za, dynamics, cfg.window, cfg.burn_in, cfg.start_fraction)
+    vz, vza = _normalised(val, obs_norm, act_norm)
+    val_data = _padded(WindowSampler(vz, vza, dynamics, cfg.window, cfg.burn_in, 0.0))
+
+    net = RaptNet(model_cfg)
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    best = {k: v.detach().clone() for k, v in net.state_dict().items()}
+    info = {"update": 0, "best_val": math.inf, "bad_evals": 0, "history": []}
+    out = Path(out_dir) if out_dir is not None else None
+    if resume and out is not None:
+        loaded = load_state(out, net, opt, rng)
+        if loaded is not None:
+            best, info = loaded
+
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    bar = Progress(TextColumn("[bold]train"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                   TextColumn("{task.fields[losses]}"), TimeRemainingColumn(), disable=not progress)
+    running, t0 = None, time.time()
+    with bar:
+        task = bar.add_task("train", total=cfg.max_updates, completed=info["update"], losses="")
+        while info["update"] < cfg.max_updates and info["bad_evals"] < cfg.patience:
+            x, y, m = (torch.from_numpy(a) for a in sampler.sample(rng, cfg.batch_size))
+            if cfg.input_noise > 0:
+                x = x + cfg.input_noise * torch.randn_like(x)
+            mu, lv, _ = net(x)
+            nll = gaussian_nll(y, mu, lv).mean(-1)
+            loss = (nll * m).sum() / m.sum().clamp_min(1.0)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
+            opt.step()
+            info["update"] += 1
+            lv_ = float(loss.detach())
+            running = lv_ if running is None else 0.95 * running + 0.05 * lv_
+            if info["update"] % cfg.eval_every == 0 or info["update"] == cfg.max_updates:
+                v = evaluate_nll(net, val_data)
+                improved = v < info["best_val"] - 1e-4
+                if improved:
+                    info["best_val"], info["bad_evals"] = v, 0
+                    best = {k: t.detach().clone() for k, t in net.state_dict().items()}
+                else:
+                    info["bad_evals"] += 1
+                info["history"].append({"update": info["update"], "train_nll": running,
+                                        "val_nll": v, "seconds": time.time() - t0})
+                if out is not None:
+                    save_state(out, net, opt, best, info, rng)
+            last = info["history"][-1]["val_nll"] if info["history"] else float("nan")
+            bar.update(task, completed=info["update"],
+                       losses=f"train {running:.3f}  val {last:.3f}  best {info['best_val']:.3f}")
+    weights = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in best.items()}
+    return Checkpoint(
+        model=model_cfg,
+        weights=weights,
+        obs_norm=obs_norm,
+        act_norm=act_norm,
+        dim_names=list(train.dim_names),
+        action_names=train.action_names,
+        dt=train.dt,
+        history=info["history"],
+        train_config={**cfg.to_dict(), "stopped_early": info["bad_evals"] >= cfg.patience,
+                      "updates": info["update"], "best_val_nll": info["best_val"]},
+    )
