@@ -1,0 +1,90 @@
+"""What the robot's sensors report, and the named monitor observation built from it.
+
+Monitor observation layout (physical units, names in order)::
+
+    base_ang_vel_{x,y,z}      3   gyro, pelvis frame (rad/s)
+    proj_grav_{x,y,z}         3   gravity direction in the pelvis frame (unit vector)
+    cmd_{vx,vy,yaw}           3   velocity command (m/s, m/s, rad/s)   -- velocity task only
+    q_<joint>                29   joint position minus the default pose (rad)
+    dq_<joint>               29   joint velocity (rad/s)
+    act_<joint>              29   previous raw policy output (the "last action")
+
+``<joint>`` is the MJCF joint name without ``_joint``, e.g. ``q_left_hip_pitch``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rapt.sim._math import projected_gravity
+from rapt.sim.scene import DEFAULT_POSE, G1, JOINTS
+
+AXES = ("x", "y", "z")
+COMMAND_NAMES = ("cmd_vx", "cmd_vy", "cmd_yaw")
+BASE_STATE_NAMES = (
+    "pos_x", "pos_y", "pos_z", "quat_w", "quat_x", "quat_y", "quat_z",
+    "lin_vel_x", "lin_vel_y", "lin_vel_z", "ang_vel_x", "ang_vel_y", "ang_vel_z",
+)  # fmt: skip
+"""base_state: pelvis world position, orientation (wxyz), world linear velocity, body angular
+velocity; the ground truth, never corrupted."""
+
+
+@dataclass
+class Reading:
+    """One sample of the proprioceptive sensors.
+
+    quat: (4,) IMU orientation wxyz; gyro: (3,) rad/s body frame; q, dq: (29,) joint position
+    (absolute, rad) and velocity (rad/s) in policy order.
+    """
+
+    quat: np.ndarray
+    gyro: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+
+    @property
+    def gravity(self) -> np.ndarray:
+        return projected_gravity(self.quat)
+
+    def copy(self) -> Reading:
+        return Reading(self.quat.copy(), self.gyro.copy(), self.q.copy(), self.dq.copy())
+
+
+def read_true(g1: G1, data) -> Reading:
+    """The exact state, as a perfect sensor would report it."""
+    return Reading(
+        quat=data.qpos[3:7].copy(),
+        gyro=data.qvel[3:6].copy(),
+        q=data.qpos[g1.qpos_adr].copy(),
+        dq=data.qvel[g1.dof_adr].copy(),
+    )
+
+
+def base_state(data) -> np.ndarray:
+    """(13,) ground-truth pelvis state, see :data:`BASE_STATE_NAMES`."""
+    return np.concatenate([data.qpos[0:7], data.qvel[0:6]])
+
+
+def monitor_names(task: str) -> list[str]:
+    """The D names of the monitor observation for ``task``."""
+    names = [f"base_ang_vel_{a}" for a in AXES] + [f"proj_grav_{a}" for a in AXES]
+    if task == "velocity":
+        names += list(COMMAND_NAMES)
+    for prefix in ("q", "dq", "act"):
+        names += [f"{prefix}_{j}" for j in JOINTS]
+    return names
+
+
+def action_names() -> list[str]:
+    return [f"act_{j}" for j in JOINTS]
+
+
+def monitor_obs(r: Reading, command: np.ndarray | None, last_action: np.ndarray) -> np.ndarray:
+    """The named observation vector (float32) for one step."""
+    parts = [r.gyro, r.gravity]
+    if command is not None:
+        parts.append(command)
+    parts += [r.q - DEFAULT_POSE, r.dq, last_action]
+    return np.concatenate(parts).astype(np.float32)

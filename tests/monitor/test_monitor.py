@@ -1,0 +1,145 @@
+"""The streaming monitor: equal to offline scoring, robust to bad input, torch-free."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rapt.calibrate import Calibration
+from rapt.monitor import BatchMonitor, Monitor, Scorer
+
+
+@pytest.mark.parametrize("which", ["recon_dir", "dynamics_dir"])
+def test_streaming_scores_equal_offline_batch_scores(which, request, test_set):
+    """Scores streamed step by step equal the offline batch scores of the same episodes."""
+    path = request.getfixturevalue(which)
+    mon = Monitor.from_checkpoint(path)
+    offline = Scorer(mon._batch.scorer.ckpt).score_episodes(test_set.select([0, 45]))
+    for k, i in enumerate([0, 45]):
+        ep = test_set[i]
+        mon.reset()
+        streamed = np.stack([mon.step(ep.obs[t], ep.actions[t]).scores for t in range(ep.length)])
+        scores, _, valid = offline[k]
+        np.testing.assert_allclose(streamed[valid], scores[valid], rtol=1e-4, atol=1e-4)
+
+
+def test_verdict_risk_matches_offline_episode_risk(dynamics_dir, dynamics_ckpt, test_set):
+    """The streamed risk and alarm are the offline evaluation's, step for step."""
+    from rapt.evaluate.report import episode_risks
+
+    i = 50
+    risk = episode_risks(dynamics_ckpt, test_set.select([i]))[0]
+    mon = Monitor.from_checkpoint(dynamics_dir)
+    ep = test_set[i]
+    streamed = np.array([mon.step(ep.obs[t], ep.actions[t]).risk for t in range(ep.length)])
+    finite = np.isfinite(risk) & (risk > -np.inf)
+    np.testing.assert_allclose(streamed[finite], risk[finite], rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize(
+    "bad, reason",
+    [
+        (lambda o: np.full_like(o, np.nan), "NaN"),
+        (lambda o: np.where(np.arange(o.size) == 2, np.inf, o), "Inf"),
+        (lambda o: o[:-1], "shape"),
+        (lambda o: "not numbers", "shape"),
+        (lambda o: None, "shape"),
+    ],
+    ids=["nan", "inf", "short", "string", "none"],
+)
+def test_bad_input_is_flagged_and_monitor_keeps_working(recon_dir, test_set, bad, reason):
+    """Bad input returns an anomaly with a data-quality reason; later steps score as before."""
+    ep = test_set[0]
+    ref = Monitor.from_checkpoint(recon_dir)
+    ref_scores = [ref.step(ep.obs[t]).scores for t in range(20)]
+    mon = Monitor.from_checkpoint(recon_dir)
+    for t in range(10):
+        mon.step(ep.obs[t])
+    v = mon.step(bad(ep.obs[10]))
+    assert v.is_anomaly and v.data_quality is not None and reason in v.data_quality
+    assert v.gate == "data_quality"
+    # the bad step did not touch the state: skipping it gives the reference's scores
+    ref2 = Monitor.from_checkpoint(recon_dir)
+    for t in range(20):
+        if t != 10:
+            expected = ref2.step(ep.obs[t]).scores
+            if t > 10:
+                np.testing.assert_allclose(mon.step(ep.obs[t]).scores, expected, rtol=1e-5, atol=1e-5)
+    assert len(ref_scores) == 20
+
+
+def test_dynamics_monitor_flags_missing_action(dynamics_dir, test_set):
+    mon = Monitor.from_checkpoint(dynamics_dir)
+    v = mon.step(test_set[0].obs[0])
+    assert v.is_anomaly and "action" in v.data_quality
+
+
+def test_batched_monitor_with_resets_equals_independent_monitors(dynamics_dir, dynamics_ckpt, test_set):
+    """N streams with per-environment resets score like N separate single monitors."""
+    eps = [test_set[i] for i in (0, 41, 60)]
+    batch = BatchMonitor.from_checkpoint(dynamics_dir, num_envs=3)
+    singles = [Monitor.from_checkpoint(dynamics_dir) for _ in eps]
+    for t in range(120):
+        reset = np.array([t == 0, t == 50, t == 0])
+        if t == 50:
+            singles[1].reset()
+        obs = np.stack([e.obs[t] for e in eps])
+        act = np.stack([e.actions[t] for e in eps])
+        bv = batch.step(obs, act, reset=reset)
+        for k, (m, e) in enumerate(zip(singles, eps)):
+            v = m.step(e.obs[t], e.actions[t])
+            assert bv.is_anomaly[k] == v.is_anomaly
+            np.testing.assert_allclose(bv.risk[k], v.risk, rtol=1e-4, atol=1e-5)
+
+
+def test_faulted_episode_names_the_faulted_channel(dynamics_dir, test_set):
+    """On a sensor-bias episode, the first alarm's triggering dimensions include the biased sensor."""
+    mon = Monitor.from_checkpoint(dynamics_dir)
+    hits = 0
+    for i in np.flatnonzero(np.array(test_set.faults) == "bias"):
+        ep = test_set[int(i)]
+        mon.reset()
+        names = mon.dim_names
+        for t in range(ep.length):
+            v = mon.step(ep.obs[t], ep.actions[t])
+            if v.is_anomaly and t >= ep.onset:
+                hits += names[ep.meta["channel"]] in v.triggered
+                break
+    assert hits >= 5  # of 10 bias episodes
+
+
+def test_monitor_import_and_step_never_import_torch(dynamics_dir, test_set):
+    """With torch made unimportable, the monitor loads and steps."""
+    obs = test_set[0].obs[0].tolist()
+    act = test_set[0].actions[0].tolist()
+    code = f"""
+import sys
+sys.modules['torch'] = None  # any 'import torch' now raises ImportError
+from rapt.monitor import Monitor
+m = Monitor.from_checkpoint({str(dynamics_dir)!r})
+for _ in range(3):
+    v = m.step({obs}, {act})
+assert 'torch' not in [k for k, v in sys.modules.items() if v is not None]
+print('ok', v.risk)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("ok")
+
+
+def test_uncalibrated_checkpoint_says_how_to_calibrate(tmp_path, dynamics_ckpt):
+    from dataclasses import replace
+
+    from rapt.errors import NotFittedError
+
+    path = replace(dynamics_ckpt, calibration=None).save(tmp_path / "raw")
+    with pytest.raises(NotFittedError, match="rapt calibrate"):
+        Monitor.from_checkpoint(path)
+
+
+def test_calibration_round_trips_through_json(dynamics_ckpt):
+    cal = Calibration.from_dict(dynamics_ckpt.calibration)
+    assert Calibration.from_dict(cal.to_dict()).to_dict() == cal.to_dict()
