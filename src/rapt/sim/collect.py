@@ -122,16 +122,8 @@ def to_episodes(records: list[EpisodeRecord], task: str):
 
 
 def save_atomic(eps, out: str | os.PathLike) -> Path:
-    """Write ``eps`` to ``out`` (format by suffix) so that a crash never leaves a partial file."""
-    from rapt._atomic import atomic_path
-
-    out = Path(out)
-    if out.suffix:
-        with atomic_path(out) as tmp:
-            eps.save(tmp)
-    else:
-        eps.save(out)  # a CSV directory; the data layer writes it atomically
-    return out
+    """Write ``eps`` to ``out`` (format by suffix); every format writes atomically."""
+    return eps.save(out)
 
 
 def collect_to_file(out: str | os.PathLike, **kwargs) -> Path:

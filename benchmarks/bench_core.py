@@ -1,0 +1,147 @@
+"""Core speed: streaming step latency, offline scoring and training throughput.
+
+Run: ``python benchmarks/bench_core.py [--preset paper] [--steps 3000]``. Every figure has a
+reference measured in the same run on the same weights and inputs, so ratios are comparable across
+machines:
+
+- streaming step: the torch-free monitor (``Monitor.step``, one thread) vs the same network stepped
+  by torch eager (``RaptNet`` with T=1, one thread) — ratio = torch / monitor.
+- offline scoring: ``Scorer.score_episodes`` (numpy, batched over episodes) vs torch's fused
+  sequence forward in ``no_grad``.
+- training: window-steps per second of ``train_model``'s update (forward, backward, AdamW).
+The shape is the G1 walking monitor: 96 observation and 29 action dimensions, forward dynamics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # one thread, as on a robot's control computer
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from rich.console import Console  # noqa: E402
+from rich.table import Table  # noqa: E402
+
+from rapt.calibrate import GateConfig, fit_calibration  # noqa: E402
+from rapt.checkpoint import Checkpoint  # noqa: E402
+from rapt.data.normalize import Normalizer  # noqa: E402
+from rapt.model import parameter_count, preset  # noqa: E402
+from rapt.model.network import RaptNet, gaussian_nll  # noqa: E402
+from rapt.monitor import BatchMonitor, Monitor, Scorer  # noqa: E402
+
+D, A = 96, 29
+
+
+def _checkpoint(name: str) -> tuple[Checkpoint, RaptNet]:
+    torch.manual_seed(0)
+    cfg = preset(name, D, A, objective="forward_dynamics")
+    net = RaptNet(cfg).eval()
+    norm = Normalizer(np.zeros(D, np.float32), np.ones(D, np.float32))
+    anorm = Normalizer(np.zeros(A, np.float32), np.ones(A, np.float32))
+    ckpt = Checkpoint(cfg, {k: v.numpy() for k, v in net.state_dict().items()}, norm,
+                      [f"d{i}" for i in range(D)], 0.02, anorm, [f"a{i}" for i in range(A)])
+    rng = np.random.default_rng(0)
+    traces = [(rng.normal(size=(100, D)), rng.normal(size=(100, D)), np.ones(100, bool))]
+    cal = fit_calibration(traces, ckpt.dim_names, GateConfig())
+    return ckpt.with_calibration(cal.to_dict()), net
+
+
+def _percentiles(times: np.ndarray) -> tuple[float, float]:
+    return float(np.median(times) * 1e3), float(np.percentile(times, 99) * 1e3)
+
+
+def bench_stream(ckpt: Checkpoint, net: RaptNet, steps: int) -> dict[str, tuple[float, float]]:
+    rng = np.random.default_rng(1)
+    obs = rng.normal(size=(steps, D)).astype(np.float32)
+    act = rng.normal(size=(steps, A)).astype(np.float32)
+    mon = Monitor(BatchMonitor(Scorer(ckpt), __import__("rapt.calibrate", fromlist=["Calibration"])
+                               .Calibration.from_dict(ckpt.calibration)))
+    out = np.empty(steps)
+    for t in range(steps):
+        t0 = time.perf_counter()
+        mon.step(obs[t], act[t])
+        out[t] = time.perf_counter() - t0
+    res = {"monitor": _percentiles(out[100:])}
+    torch.set_num_threads(1)
+    x = torch.from_numpy(np.concatenate([obs, act], 1))[:, None, None, :]
+    h = None
+    with torch.inference_mode():
+        for t in range(steps):
+            t0 = time.perf_counter()
+            mu, lv, h = net(x[t], h)
+            gaussian_nll(x[t, :, :, :D], mu, lv)
+            out[t] = time.perf_counter() - t0
+    res["torch eager"] = _percentiles(out[100:])
+    return res
+
+
+def bench_offline(ckpt: Checkpoint, net: RaptNet, episodes: int, length: int) -> dict[str, float]:
+    from rapt.data import Episodes
+
+    rng = np.random.default_rng(2)
+    eps = Episodes(obs=[rng.normal(size=(length, D)) for _ in range(episodes)],
+                   actions=[rng.normal(size=(length, A)) for _ in range(episodes)],
+                   dim_names=ckpt.dim_names, action_names=ckpt.action_names)
+    t0 = time.perf_counter()
+    Scorer(ckpt).score_episodes(eps)
+    numpy_rate = eps.n_steps / (time.perf_counter() - t0)
+    x = torch.from_numpy(np.stack([np.concatenate([o, a], 1) for o, a in zip(eps.obs, eps.actions)]))
+    t0 = time.perf_counter()
+    with torch.inference_mode():
+        net(x)
+    return {"numpy scorer": numpy_rate, "torch sequence": eps.n_steps / (time.perf_counter() - t0)}
+
+
+def bench_train(name: str, updates: int) -> float:
+    torch.set_num_threads(max(1, os.cpu_count() or 1))
+    cfg = preset(name, D, A, objective="forward_dynamics")
+    net = RaptNet(cfg)
+    opt = torch.optim.AdamW(net.parameters(), lr=1e-3)
+    x, y = torch.randn(32, 96, D + A), torch.randn(32, 96, D)
+    t0 = time.perf_counter()
+    for _ in range(updates):
+        mu, lv, _ = net(x)
+        loss = gaussian_nll(y, mu, lv).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return updates * x.shape[0] * x.shape[1] / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--steps", type=int, default=3000, help="streamed steps per row")
+    ap.add_argument("--updates", type=int, default=10, help="training updates to time")
+    args = ap.parse_args()
+    ckpt, net = _checkpoint(args.preset)
+    con = Console()
+    con.print(f"preset [bold]{args.preset}[/] ({parameter_count(ckpt.model):,} parameters), "
+              f"D={D}, A={A}, forward dynamics; {os.cpu_count()} CPUs")
+    stream = bench_stream(ckpt, net, args.steps)
+    t = Table(title="streaming step latency (one thread)")
+    for c in ("runtime", "median ms", "p99 ms", "ratio (torch eager / this)"):
+        t.add_column(c, justify="right")
+    ref = stream["torch eager"][0]
+    for k, (med, p99) in stream.items():
+        t.add_row(k, f"{med:.3f}", f"{p99:.3f}", f"{ref / med:.2f}x")
+    con.print(t)
+    off = bench_offline(ckpt, net, episodes=32, length=500)
+    t = Table(title="offline scoring throughput (32 episodes x 500 steps)")
+    t.add_column("scorer")
+    t.add_column("steps/s", justify="right")
+    t.add_column("ratio to torch", justify="right")
+    for k, v in off.items():
+        t.add_row(k, f"{v:,.0f}", f"{v / off['torch sequence']:.2f}x")
+    con.print(t)
+    for name in dict.fromkeys([args.preset, "cpu"]):
+        rate = bench_train(name, args.updates)
+        con.print(f"training throughput, preset {name}: {rate:,.0f} window-steps/s "
+                  f"(batch 32 x 96 steps, {torch.get_num_threads()} threads)")
+
+
+if __name__ == "__main__":
+    main()
