@@ -162,6 +162,22 @@ def info(checkpoint: Path = typer.Argument(..., help="Checkpoint directory.")) -
 
 @app.command()
 @friendly
+def export(
+    checkpoint: Path = typer.Argument(..., help="Checkpoint directory."),
+    out: Path | None = typer.Option(None, "--out", "-o", help="Output .onnx (default CHECKPOINT/monitor.onnx)."),
+) -> None:
+    """Export a self-contained ONNX model (x, h_in -> mu, log_var, h_out) with the contract in metadata."""
+    from rapt.checkpoint import Checkpoint
+    from rapt.export import export_onnx
+
+    ck = Checkpoint.load(checkpoint)
+    path = export_onnx(ck, out or checkpoint.parent / f"{checkpoint.name}.onnx")
+    console.print(f"exported {path} ({path.stat().st_size / 1e6:.2f} MB, "
+                  f"{'calibrated' if ck.calibration else 'uncalibrated'})")
+
+
+@app.command()
+@friendly
 def synth(
     out: Path = typer.Argument(..., help="Episode file to write (.npz, .h5, .parquet or directory)."),
     episodes: int = typer.Option(100, help="Number of episodes."),
@@ -194,6 +210,14 @@ try:  # the simulator commands need the sim extra; the rest of the CLI works wit
     from rapt.cli.sim import app as _sim_app
 
     app.add_typer(_sim_app, name="sim", help="G1 MuJoCo simulation: assets, collection, playback.")
+except ImportError:  # pragma: no cover
+    pass
+
+
+try:  # explanation and diagnosis commands (saliency needs the train extra at run time)
+    from rapt.cli.explain import register as _register_explain
+
+    _register_explain(app)
 except ImportError:  # pragma: no cover
     pass
 

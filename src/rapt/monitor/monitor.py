@@ -41,7 +41,7 @@ class BatchMonitor:
         self.scorer = scorer
         self.calibration = calibration
         self.num_envs = num_envs
-        self.dim_names = scorer.ckpt.dim_names
+        self.dim_names = scorer.dim_names
         self.state = scorer.init_state(num_envs)
         self._dims = scorer.obs_dim
         self._adims = scorer.cfg.action_dim if scorer.dynamics else 0
@@ -50,6 +50,16 @@ class BatchMonitor:
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, num_envs: int = 1) -> BatchMonitor:
+        """Load a calibrated checkpoint directory, or an exported ``.onnx`` (onnxruntime backend)."""
+        if str(path).endswith(".onnx"):
+            from rapt.monitor.scorer import OnnxScorer
+
+            scorer = OnnxScorer(path)
+            cal = scorer.contract["calibration"]
+            if cal is None:
+                raise NotFittedError(f"{path}: exported from an uncalibrated checkpoint; "
+                                     "calibrate it and export again")
+            return cls(scorer, Calibration.from_dict(cal), num_envs)
         ckpt = Checkpoint.load(path)
         if ckpt.calibration is None:
             raise NotFittedError(
@@ -65,12 +75,17 @@ class BatchMonitor:
         n = self.num_envs
         reasons: list[str | None] = [None] * n
         try:
-            arr = np.asarray(x, dtype=np.float32)
+            raw = np.asarray(x)
+            # numbers only: strings, objects and complex values are refused, not coerced
+            arr = raw.astype(np.float32) if raw.dtype.kind in "biuf" else None
         except (TypeError, ValueError):
             arr = None
         if arr is None or arr.shape not in ((n, width), (width,) if n == 1 else (n, width)):
             shape = None if arr is None else arr.shape
             msg = f"{what} has shape {shape}; expected ({n}, {width})"
+            if arr is None:
+                kind = type(x).__name__ if not hasattr(x, "dtype") else f"dtype {x.dtype}"
+                msg = f"{what} is not numeric ({kind}); expected ({n}, {width}) numbers"
             return np.zeros((n, width), np.float32), np.ones(n, bool), [msg] * n
         arr = arr.reshape(n, width)
         bad = ~np.isfinite(arr).all(axis=1)
@@ -82,6 +97,10 @@ class BatchMonitor:
 
     def step(self, obs, actions=None, reset: np.ndarray | None = None) -> BatchVerdict:
         """Score one step of every stream. obs: (N, D) physical units, actions: (N, A)."""
+        with np.errstate(all="ignore"):  # overflow in bad input is flagged, not warned about
+            return self._step(obs, actions, reset)
+
+    def _step(self, obs, actions, reset) -> BatchVerdict:
         if reset is not None:
             self.reset(reset)
         obs, bad, reasons = self._check(obs, self._dims, "obs")
@@ -101,6 +120,11 @@ class BatchMonitor:
                 act = np.where(bad[:, None], self._safe_act, act)
         t_before = self.state.t.copy()
         scores, valid = self.scorer.step(obs, act, self.state, active=~bad)
+        overflow = ~self.scorer.last_finite & ~bad
+        if overflow.any():
+            for i in np.flatnonzero(overflow):
+                reasons[i] = "obs out of numeric range: the network overflowed; state kept"
+            bad = bad | overflow
         cal = self.calibration
         warm = t_before < cal.config.warmup_steps
         valid &= ~warm
@@ -110,7 +134,7 @@ class BatchMonitor:
         g = np.where(valid, glob, 0.0) / scale
         r_max = rng.max(axis=1) / scale
         risk = np.maximum(np.maximum(l_max, g), r_max)
-        risk = np.where(bad, np.inf, risk)
+        risk = np.where(bad | np.isnan(risk), np.inf, risk)
         return BatchVerdict(
             is_anomaly=(risk > 1.0) | bad,
             risk=risk,
@@ -137,7 +161,7 @@ class Monitor:
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike) -> Monitor:
-        """Load a calibrated checkpoint directory (see :mod:`rapt.checkpoint`)."""
+        """Load a calibrated checkpoint directory (see :mod:`rapt.checkpoint`) or exported ``.onnx``."""
         return cls(BatchMonitor.from_checkpoint(path, num_envs=1))
 
     def reset(self) -> None:

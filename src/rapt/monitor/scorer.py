@@ -43,18 +43,31 @@ class ScorerState:
 
 
 class Scorer:
-    """Normalisation + network + NLL for one checkpoint."""
+    """Normalisation + network + NLL for one checkpoint (numpy runtime)."""
 
     def __init__(self, ckpt: Checkpoint) -> None:
         self.ckpt = ckpt
-        self.cfg = ckpt.model
+        self._setup(ckpt.model, ckpt.dim_names, ckpt.action_names, ckpt.obs_norm.mean,
+                    ckpt.obs_norm.std, None if ckpt.act_norm is None else ckpt.act_norm.mean,
+                    None if ckpt.act_norm is None else ckpt.act_norm.std)
         self.net = NumpyNet(ckpt.model, ckpt.weights)
-        self.mean, self.std = ckpt.obs_norm.mean, ckpt.obs_norm.std
-        self.dynamics = ckpt.model.objective == "forward_dynamics"
-        if self.dynamics and ckpt.act_norm is None:
-            raise DataError("forward-dynamics checkpoint has no action normalisation")
-        self.a_mean = ckpt.act_norm.mean if ckpt.act_norm is not None else None
-        self.a_std = ckpt.act_norm.std if ckpt.act_norm is not None else None
+
+    def _setup(self, cfg, dim_names, action_names, mean, std, a_mean, a_std) -> None:
+        self.cfg = cfg
+        self.dim_names, self.action_names = list(dim_names), action_names
+        self.mean, self.std = np.asarray(mean, np.float32), np.asarray(std, np.float32)
+        self.dynamics = cfg.objective == "forward_dynamics"
+        if self.dynamics and a_mean is None:
+            raise DataError("forward-dynamics monitor has no action normalisation")
+        self.a_mean = None if a_mean is None else np.asarray(a_mean, np.float32)
+        self.a_std = None if a_std is None else np.asarray(a_std, np.float32)
+
+    def predict(self, obs: np.ndarray, actions: np.ndarray | None, h: np.ndarray):
+        """Network step: normalised (mu, log_var) and the next state, from physical inputs."""
+        z = (obs - self.mean) / self.std
+        if self.dynamics:
+            z = np.concatenate([z, (actions - self.a_mean) / self.a_std], axis=1)
+        return self.net.step(z.astype(np.float32), h)
 
     @property
     def obs_dim(self) -> int:
@@ -83,21 +96,22 @@ class Scorer:
         keep their state. Returns scores (B, D) float32 and valid (B,) bool.
         """
         z = (obs - self.mean) / self.std
+        mu, lv, h = self.predict(obs, actions, state.h)
         if self.dynamics:
             valid = state.has_pred.copy()
             scores = gaussian_nll(z, state.pred_mu, state.pred_lv)
-            za = (actions - self.a_mean) / self.a_std
-            mu, lv, h = self.net.step(np.concatenate([z, za], axis=1).astype(np.float32), state.h)
         else:
-            mu, lv, h = self.net.step(z.astype(np.float32), state.h)
             scores = gaussian_nll(z, mu, lv)
             valid = np.ones(obs.shape[0], bool)
-        sel = np.ones(obs.shape[0], bool) if active is None else active
+        # values near the float32 limit can overflow inside the network: never commit such a state
+        finite = np.isfinite(h).all(axis=1) & np.isfinite(mu).all(axis=1) & np.isfinite(scores).all(axis=1)
+        sel = finite if active is None else active & finite
         state.h[sel] = h[sel]
         if self.dynamics:
             state.pred_mu[sel], state.pred_lv[sel] = mu[sel], lv[sel]
             state.has_pred[sel] = True
         state.t[sel] += 1
+        self.last_finite = finite
         return scores.astype(np.float32), valid & sel
 
     def score_episodes(
@@ -128,7 +142,7 @@ class Scorer:
 
     def check_layout(self, episodes: Episodes) -> None:
         """The episodes must carry the checkpoint's dimensions, in its order."""
-        names = self.ckpt.dim_names
+        names = self.dim_names
         if episodes.dim_names != names:
             missing = [n for n in names if n not in episodes.dim_names][:5]
             raise DataError(
@@ -145,3 +159,30 @@ class Scorer:
                 f"{episodes.source}: {episodes.action_dim} action dimensions, the checkpoint "
                 f"expects {self.cfg.action_dim}"
             )
+
+
+class OnnxScorer(Scorer):
+    """The same scores from an exported ONNX model run by onnxruntime."""
+
+    def __init__(self, path, threads: int = 1) -> None:
+        import onnxruntime as ort
+
+        from rapt.export.onnx_graph import read_contract
+        from rapt.model.config import ModelConfig
+
+        c = read_contract(path)
+        self.contract = c
+        self._setup(ModelConfig.from_dict(c["model"]), c["dim_names"], c["action_names"],
+                    c["obs_mean"], c["obs_std"], c["act_mean"], c["act_std"])
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        self._two_log_std = 2 * np.log(self.std)
+
+    def predict(self, obs, actions, h):
+        feeds = {"obs": np.ascontiguousarray(obs, np.float32), "h_in": np.ascontiguousarray(h, np.float32)}
+        if self.dynamics:
+            feeds["action"] = np.ascontiguousarray(actions, np.float32)
+        mu, lv, h_out = self.session.run(["mu", "log_var", "h_out"], feeds)
+        return (mu - self.mean) / self.std, lv - self._two_log_std, h_out
