@@ -87,6 +87,11 @@ class Checkpoint:
                 f"{path}: not a checkpoint directory; pass the directory written by 'rapt train'"
             )
         manifest = _read_json(path / "manifest.json")
+        if not isinstance(manifest, dict) or not isinstance(manifest.get("files", {}), dict):
+            raise CheckpointError(
+                f"{path / 'manifest.json'}: expected an object with a 'files' mapping of name to "
+                "SHA-256; restore it from the original checkpoint"
+            )
         version = manifest.get("schema_version")
         if version != SCHEMA_VERSION:
             raise CheckpointError(
@@ -101,6 +106,12 @@ class Checkpoint:
                 raise CheckpointError(
                     f"{f}: SHA-256 does not match manifest.json: the file was modified or "
                     "corrupted; restore it from the original checkpoint"
+                )
+        for name in FILES:  # a file the manifest does not vouch for is never read
+            if (path / name).exists() and name not in manifest.get("files", {}):
+                raise CheckpointError(
+                    f"{path / name}: present but not listed in manifest.json, so it cannot be "
+                    "verified; remove it or re-save the checkpoint"
                 )
         for required in ("config.json", "weights.safetensors"):
             if required not in manifest.get("files", {}):

@@ -99,6 +99,8 @@ class Episodes:
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise DataError(f"{src}: dt={self.dt!r} must be a positive number of seconds")
         d = len(self.dim_names)
+        if d == 0:
+            raise DataError(f"{src}: no observation dimensions (dim_names is empty); name at least one")
         for i, o in enumerate(self.obs):
             if o.ndim != 2:
                 raise DataError(f"{src}: episode {i} obs has shape {o.shape}; expected (T, D)")
@@ -121,9 +123,9 @@ class Episodes:
         if bad:
             raise DataError(f"{src}: labels must be 0 (nominal) or 1 (anomalous), found {bad}")
         for i, (o, t0) in enumerate(zip(self.obs, self.onsets)):
-            if t0 >= o.shape[0]:
+            if t0 >= o.shape[0] or t0 < -1:
                 raise DataError(
-                    f"{src}: episode {i} onset {t0} is beyond its length {o.shape[0]}; "
+                    f"{src}: episode {i} onset {t0} is outside 0..{o.shape[0] - 1}; "
                     "use -1 for an unknown onset"
                 )
         if self.actions is not None:

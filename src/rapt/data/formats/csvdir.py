@@ -63,6 +63,9 @@ def read_csv_dir(path: Path) -> Episodes:
         if len(rows) < 2:
             raise DataError(f"{f}: needs a header row and at least one data row")
         names = rows[0]
+        if len(set(names)) != len(names):
+            dup = sorted({c for c in names if names.count(c) > 1})
+            raise DataError(f"{f}: header repeats column(s) {dup}; give every column its own name")
         if any(len(r) != len(names) for r in rows[1:]):
             bad = next(i for i, r in enumerate(rows[1:], start=2) if len(r) != len(names))
             raise DataError(f"{f}: line {bad} has a different number of fields from the header")
