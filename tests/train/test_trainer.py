@@ -1,0 +1,56 @@
+"""Training: early stopping restores the best weights, and an interrupted run resumes exactly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rapt.data import split_episodes
+from rapt.data.synthetic import generate_oscillators
+from rapt.errors import DataError
+from rapt.model import preset
+from rapt.train.config import TrainConfig
+from rapt.train.trainer import train_model
+
+
+@pytest.fixture(scope="module")
+def small_split():
+    return split_episodes(generate_oscillators(12, 3.0, seed=11), (0.7, 0.15, 0.15), seed=0)
+
+
+def _cfg(**kw) -> TrainConfig:
+    return TrainConfig(batch_size=8, window=32, burn_in=8, eval_every=10, **kw)
+
+
+def test_resumed_run_equals_uninterrupted_run(tmp_path, small_split):
+    """Stopping after 20 updates and resuming to 40 gives the same weights as 40 in one go."""
+    model = preset("tiny", small_split.train.obs_dim, small_split.train.action_dim)
+    full = train_model(small_split.train, small_split.val, model, _cfg(max_updates=40, patience=99),
+                       progress=False)
+    train_model(small_split.train, small_split.val, model, _cfg(max_updates=20, patience=99),
+                out_dir=tmp_path, progress=False)
+    resumed = train_model(small_split.train, small_split.val, model,
+                          _cfg(max_updates=40, patience=99), out_dir=tmp_path, resume=True,
+                          progress=False)
+    assert [h["update"] for h in resumed.history] == [10, 20, 30, 40]
+    for k, v in full.weights.items():
+        np.testing.assert_allclose(resumed.weights[k], v, rtol=1e-5, atol=1e-6, err_msg=k)
+
+
+def test_training_lowers_validation_nll_and_keeps_the_best(small_split):
+    model = preset("tiny", small_split.train.obs_dim, small_split.train.action_dim)
+    ck = train_model(small_split.train, small_split.val, model, _cfg(max_updates=60), progress=False)
+    vals = [h["val_nll"] for h in ck.history]
+    assert vals[-1] < vals[0]
+    assert ck.train_config["best_val_nll"] == pytest.approx(min(vals))
+
+
+def test_non_finite_training_data_is_refused(small_split):
+    from dataclasses import replace
+
+    obs = [o.copy() for o in small_split.train.obs]
+    obs[0][3, 2] = np.inf
+    bad = replace(small_split.train, obs=obs)
+    model = preset("tiny", bad.obs_dim, bad.action_dim)
+    with pytest.raises(DataError, match="non-finite"):
+        train_model(bad, small_split.val, model, _cfg(max_updates=5), progress=False)
