@@ -86,8 +86,18 @@ def calibrate_cmd(
     use_range: bool = typer.Option(True, "--range/--no-range", help="Include the range gate."),
     warmup: int = typer.Option(5, help="Steps after reset with the model gates masked."),
     out: Path | None = typer.Option(None, help="Write to another directory (default: in place)."),
+    from_logs: bool = typer.Option(False, "--from-logs", help="NOMINAL is a robot log (MCAP, ROS 2 "
+                                   "bag or CSV deploy log): report false alarms per hour."),
+    mapping: str | None = typer.Option(None, "--mapping", "-m", help="With --from-logs: mapping "
+                                       "YAML, or 'g1' for the built-in Unitree G1 LowState mapping."),
 ) -> None:
     """Refit the gate thresholds on nominal data without retraining."""
+    if from_logs:
+        from rapt.cli.robot import calibrate_logs
+
+        return calibrate_logs(checkpoint, [nominal], mapping, target_per_hour=1.0, confidence=0.95,
+                              chunk_s=10.0, k_local=k_local, k_global=k_global, max_gap_ms=None,
+                              out=out, json_out=None)
     from rapt.calibrate.apply import calibrate_checkpoint
     from rapt.checkpoint import Checkpoint
     from rapt.data import Episodes
@@ -213,6 +223,13 @@ try:  # the simulator commands need the sim extra; the rest of the CLI works wit
 except ImportError:  # pragma: no cover
     pass
 
+
+try:  # robot log commands (score, calibrate-logs, drift, monitor --replay, export-mcap)
+    from rapt.cli.robot import register as _register_robot
+
+    _register_robot(app)
+except ImportError:  # pragma: no cover
+    pass
 
 try:  # explanation and diagnosis commands (saliency needs the train extra at run time)
     from rapt.cli.explain import register as _register_explain

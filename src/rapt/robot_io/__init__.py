@@ -1,0 +1,34 @@
+"""Robot logs in and monitor results out: MCAP / ROS 2 bags / CSV, Unitree G1, Foxglove, rerun.
+
+Needs the ``robot`` extra (``mcap``, ``mcap-ros2-support``, ``rosbags``, ``pyyaml``); the live
+view needs ``rerun``. Nothing in the core imports this package.
+"""
+
+from rapt.robot_io.calibrate_logs import calibrate_from_logs, poisson_upper_bound
+from rapt.robot_io.drift import drift_report, write_drift
+from rapt.robot_io.mapping import Mapping, Source, load_mapping, mapping_from_dict
+from rapt.robot_io.resample import Gap, Resampled, resample
+from rapt.robot_io.score import ScoredLog, load_log, score_log
+from rapt.robot_io.unitree import export_lowstate_mcap, g1_mapping
+from rapt.robot_io.writer import read_verdicts, write_annotated
+
+__all__ = [
+    "Gap",
+    "Mapping",
+    "Resampled",
+    "ScoredLog",
+    "Source",
+    "calibrate_from_logs",
+    "drift_report",
+    "export_lowstate_mcap",
+    "g1_mapping",
+    "load_log",
+    "load_mapping",
+    "mapping_from_dict",
+    "poisson_upper_bound",
+    "read_verdicts",
+    "resample",
+    "score_log",
+    "write_annotated",
+    "write_drift",
+]

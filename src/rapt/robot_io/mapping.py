@@ -1,0 +1,279 @@
+"""The mapping file: which topic and message field gives each named observation and action.
+
+A mapping is YAML (or the same structure as a dict)::
+
+    rate_hz: 50                # monitor rate; omit to use the checkpoint's
+    max_gap_ms: 40             # a source older than this at a monitor tick is a gap
+    joints: [left_hip_pitch, left_hip_roll, ...]   # expands {joint} in names
+    observation:
+      - names: base_ang_vel_{axis}     # {axis} expands over x, y, z
+        topic: /lowstate
+        field: imu_state.gyroscope
+      - names: proj_grav_{axis}
+        topic: /lowstate
+        field: imu_state.quaternion
+        convert: gravity_from_quat_wxyz
+      - names: q_{joint}
+        topic: /lowstate
+        field: motor_state[:].q        # [:] maps over a sequence, [3] indexes it
+        index: 0-28                    # elements of the vector, "a-b" ranges or a list
+        offset: g1_default_pose        # value = (raw - offset) * scale
+    action:
+      - names: act_{joint}
+        topic: /policy/action
+        field: data
+
+Each entry (a *source*) yields one vector per message; ``fields`` (a list of scalar paths) may
+replace ``field``. ``lag: 1`` uses the value of the previous monitor tick (0 at the start of a
+segment), e.g. the policy's "last action" in its own observation. ``stamp: header.stamp`` takes
+the time from the message instead of the log time.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rapt.errors import ConfigError
+
+CONVERSIONS = ("none", "gravity_from_quat_wxyz", "gravity_from_quat_xyzw")
+_SOURCE_KEYS = {
+    "names",
+    "topic",
+    "field",
+    "fields",
+    "index",
+    "scale",
+    "offset",
+    "convert",
+    "lag",
+    "stamp",
+}
+_TOP_KEYS = {"rate_hz", "max_gap_ms", "joints", "observation", "action", "min_segment_steps"}
+_NAMED_OFFSETS: dict[str, Any] = {}
+"""Named offset vectors (``g1_default_pose``), registered by :mod:`rapt.robot_io.unitree`."""
+
+
+@dataclass(frozen=True)
+class Source:
+    """One vector of named dimensions taken from one topic."""
+
+    names: list[str]
+    topic: str
+    fields: list[str]
+    """One path (may contain ``[:]``) or several scalar paths."""
+    index: list[int] | None = None
+    scale: np.ndarray | float = 1.0
+    offset: np.ndarray | float = 0.0
+    convert: str = "none"
+    lag: int = 0
+    stamp: str | None = None
+    where: str = "mapping"
+    """Where this source was defined (``file.yaml: observation[2]``), quoted in errors."""
+
+
+@dataclass(frozen=True)
+class Mapping:
+    """A validated mapping; see the module docstring for the file format."""
+
+    observation: list[Source]
+    action: list[Source] = field(default_factory=list)
+    rate_hz: float | None = None
+    max_gap_ms: float | None = None
+    """Default: two monitor periods."""
+    min_segment_steps: int = 10
+    """Shorter runs between gaps are dropped (and reported)."""
+    source: str = "<mapping>"
+
+    @property
+    def dim_names(self) -> list[str]:
+        return [n for s in self.observation for n in s.names]
+
+    @property
+    def action_names(self) -> list[str]:
+        return [n for s in self.action for n in s.names]
+
+    @property
+    def topics(self) -> list[str]:
+        return sorted({s.topic for s in self.observation + self.action})
+
+    def check_layout(self, dim_names: list[str], action_names: list[str] | None) -> None:
+        """Raise ConfigError unless the mapping yields exactly these dimensions (any order)."""
+        for what, have, want in (
+            ("observation", self.dim_names, dim_names),
+            ("action", self.action_names, action_names or []),
+        ):
+            missing = [n for n in want if n not in have]
+            extra = [n for n in have if n not in want]
+            if missing or extra:
+                raise ConfigError(
+                    f"{self.source}: the {what} mapping does not match the checkpoint: missing "
+                    f"{missing[:6]}{' ...' if len(missing) > 6 else ''} ({len(missing)}), unknown "
+                    f"{extra[:6]}{' ...' if len(extra) > 6 else ''} ({len(extra)}); add an entry "
+                    f"under '{what}:' for each missing name (see 'rapt info CKPT' for the names)"
+                )
+
+
+def _expand(pattern: str | list, joints: list[str] | None, where: str) -> list[str]:
+    if isinstance(pattern, list):
+        return [str(p) for p in pattern]
+    if not isinstance(pattern, str):
+        raise ConfigError(f"{where}.names={pattern!r}; give a list of names or a pattern string")
+    if "{joint}" in pattern:
+        if not joints:
+            raise ConfigError(
+                f"{where}.names={pattern!r} uses {{joint}} but the mapping has no "
+                "'joints:' list; add 'joints: [name, ...]' at the top level"
+            )
+        return [pattern.replace("{joint}", j) for j in joints]
+    if "{axis}" in pattern:
+        return [pattern.replace("{axis}", a) for a in "xyz"]
+    return [pattern]
+
+
+def _index(value: Any, where: str) -> list[int] | None:
+    if value is None:
+        return None
+    if isinstance(value, int):
+        return [value]
+    if isinstance(value, str):
+        m = re.fullmatch(r"\s*(\d+)\s*-\s*(\d+)\s*", value)
+        if not m or int(m[1]) > int(m[2]):
+            raise ConfigError(
+                f"{where}.index={value!r}; write a range 'a-b' (e.g. '0-28') or a list"
+            )
+        return list(range(int(m[1]), int(m[2]) + 1))
+    if isinstance(value, list) and all(isinstance(v, int) for v in value):
+        return list(value)
+    raise ConfigError(f"{where}.index={value!r}; write a range 'a-b' or a list of integers")
+
+
+def _vector(value: Any, n: int, key: str, where: str) -> np.ndarray | float:
+    if isinstance(value, str):
+        if value not in _NAMED_OFFSETS:
+            raise ConfigError(
+                f"{where}.{key}={value!r}; known names: {sorted(_NAMED_OFFSETS)} "
+                "or give a number or a list"
+            )
+        value = _NAMED_OFFSETS[value]
+    if isinstance(value, int | float):
+        return float(value)
+    arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    if arr.size != n:
+        raise ConfigError(
+            f"{where}.{key} has {arr.size} values for {n} names; give one per name "
+            "or a single number"
+        )
+    return arr
+
+
+def _source(d: Any, joints: list[str] | None, where: str) -> Source:
+    if not isinstance(d, dict):
+        raise ConfigError(f"{where}: expected a mapping with names, topic and field; got {d!r}")
+    unknown = set(d) - _SOURCE_KEYS
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown key(s) {sorted(unknown)}; valid: {sorted(_SOURCE_KEYS)}"
+        )
+    for key in ("names", "topic"):
+        if key not in d:
+            raise ConfigError(f"{where}: missing '{key}:'")
+    if ("field" in d) == ("fields" in d):
+        raise ConfigError(f"{where}: give exactly one of 'field:' (one path) or 'fields:' (a list)")
+    names = _expand(d["names"], joints, where)
+    fields = [d["field"]] if "field" in d else d["fields"]
+    if not isinstance(fields, list) or not all(isinstance(f, str) and f for f in fields):
+        raise ConfigError(
+            f"{where}: 'fields' must be a list of paths such as linear.x; got {fields!r}"
+        )
+    if "fields" in d and len(fields) != len(names):
+        raise ConfigError(
+            f"{where}: {len(fields)} fields for {len(names)} names; give one per name"
+        )
+    convert = d.get("convert", "none")
+    if convert not in CONVERSIONS:
+        raise ConfigError(f"{where}.convert={convert!r}; choose one of {list(CONVERSIONS)}")
+    if convert != "none" and len(names) != 3:
+        raise ConfigError(f"{where}: convert {convert} gives 3 values; name 3 dimensions")
+    lag = d.get("lag", 0)
+    if not isinstance(lag, int) or lag < 0:
+        raise ConfigError(f"{where}.lag={lag!r}; must be a whole number of monitor steps >= 0")
+    index = _index(d.get("index"), where)
+    if index is not None and len(index) != len(names):
+        raise ConfigError(f"{where}: index selects {len(index)} elements for {len(names)} names")
+    return Source(
+        names=names,
+        topic=str(d["topic"]),
+        fields=fields,
+        index=index,
+        scale=_vector(d.get("scale", 1.0), len(names), "scale", where),
+        offset=_vector(d.get("offset", 0.0), len(names), "offset", where),
+        convert=convert,
+        lag=lag,
+        stamp=d.get("stamp"),
+        where=where,
+    )
+
+
+def mapping_from_dict(d: Any, source: str = "<mapping>") -> Mapping:
+    """Validate a mapping structure; errors name ``source`` and the key."""
+    if not isinstance(d, dict):
+        raise ConfigError(f"{source}: the mapping must be a YAML mapping with 'observation:'")
+    unknown = set(d) - _TOP_KEYS
+    if unknown:
+        raise ConfigError(f"{source}: unknown key(s) {sorted(unknown)}; valid: {sorted(_TOP_KEYS)}")
+    joints = d.get("joints")
+    if joints is not None and not (
+        isinstance(joints, list) and all(isinstance(j, str) for j in joints)
+    ):
+        raise ConfigError(f"{source}: 'joints' must be a list of joint names; got {joints!r}")
+    obs = d.get("observation")
+    if not isinstance(obs, list) or not obs:
+        raise ConfigError(f"{source}: 'observation:' must be a non-empty list of sources")
+    act = d.get("action") or []
+    if not isinstance(act, list):
+        raise ConfigError(f"{source}: 'action:' must be a list of sources")
+    m = Mapping(
+        observation=[_source(s, joints, f"{source}: observation[{i}]") for i, s in enumerate(obs)],
+        action=[_source(s, joints, f"{source}: action[{i}]") for i, s in enumerate(act)],
+        rate_hz=None if d.get("rate_hz") is None else float(d["rate_hz"]),
+        max_gap_ms=None if d.get("max_gap_ms") is None else float(d["max_gap_ms"]),
+        min_segment_steps=int(d.get("min_segment_steps", 10)),
+        source=source,
+    )
+    if m.rate_hz is not None and not m.rate_hz > 0:
+        raise ConfigError(f"{source}: rate_hz={m.rate_hz}; must be > 0 (e.g. 50)")
+    if m.max_gap_ms is not None and not m.max_gap_ms > 0:
+        raise ConfigError(f"{source}: max_gap_ms={m.max_gap_ms}; must be > 0 (e.g. 40)")
+    for what, names in (("observation", m.dim_names), ("action", m.action_names)):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ConfigError(f"{source}: {what} names repeated: {dup[:5]}; each name once")
+    return m
+
+
+def load_mapping(path: str | os.PathLike | dict | Mapping) -> Mapping:
+    """A :class:`Mapping` from a YAML file, a dict, a Mapping, or the built-in name ``g1``."""
+    if isinstance(path, Mapping):
+        return path
+    if isinstance(path, dict):
+        return mapping_from_dict(path)
+    if str(path) in ("g1", "unitree_g1", "g1_lowstate"):
+        from rapt.robot_io.unitree import g1_mapping
+
+        return g1_mapping()
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"mapping file {p} not found; give a YAML file or the built-in 'g1'")
+    import yaml
+
+    try:
+        d = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: not valid YAML ({exc}); check the indentation") from exc
+    return mapping_from_dict(d, source=str(p))

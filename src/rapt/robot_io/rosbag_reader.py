@@ -1,0 +1,52 @@
+"""Read ROS 2 bags (sqlite3 ``.db3`` or ``.mcap`` storage) with ``rosbags``, without ROS.
+
+Types the bag does not describe itself are taken from the ROS 2 Humble set plus rapt's built-in
+definitions (``unitree_hg``, ``rapt_msgs``), see :mod:`rapt.robot_io.messages`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from rapt._deps import require
+from rapt.errors import DataError
+from rapt.robot_io.messages import DEFINITIONS
+
+
+def typestore():
+    """The ROS 2 Humble type store with rapt's extra message types registered."""
+    require("rosbags", extra="robot", purpose="reading ROS 2 bags")
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    types: dict = {}
+    for full, (text, _deps) in DEFINITIONS.items():
+        if full.split("/")[0] in ("unitree_hg", "rapt_msgs"):
+            # rosbags resolves bare names inside the same package
+            types.update(get_types_from_msg(text, full))
+    store.register(types)
+    return store
+
+
+def iter_rosbag(path: str | os.PathLike, topics: list[str] | None = None):
+    """(topic, type name, log time ns, decoded message) from a bag directory or its .db3 file."""
+    require("rosbags", extra="robot", purpose="reading ROS 2 bags")
+    from rosbags.highlevel import AnyReader
+
+    p = Path(path)
+    bag = p.parent if p.suffix == ".db3" else p
+    if not (bag / "metadata.yaml").is_file():
+        raise DataError(
+            f"{bag}: not a ROS 2 bag directory (metadata.yaml missing); give the bag "
+            "directory written by 'ros2 bag record'"
+        )
+    try:
+        with AnyReader([bag], default_typestore=typestore()) as reader:
+            conns = [c for c in reader.connections if topics is None or c.topic in topics]
+            for conn, t_ns, raw in reader.messages(connections=conns):
+                yield conn.topic, conn.msgtype, int(t_ns), reader.deserialize(raw, conn.msgtype)
+    except DataError:
+        raise
+    except Exception as exc:  # rosbags raises its own error types per storage plugin
+        raise DataError(f"{bag}: cannot read ROS 2 bag ({type(exc).__name__}: {exc})") from exc

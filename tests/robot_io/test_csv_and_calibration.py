@@ -1,0 +1,152 @@
+"""CSV deploy logs, deployment calibration from logs (false alarms per hour), and the drift report."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from rapt.checkpoint import Checkpoint
+from rapt.data.synthetic import generate_oscillators
+from rapt.errors import DataError
+from rapt.monitor.monitor import Monitor
+from rapt.robot_io.calibrate_logs import calibrate_from_logs, load_logs, poisson_upper_bound
+from rapt.robot_io.csv_log import write_csv_log
+from rapt.robot_io.drift import drift_report, write_drift
+from rapt.robot_io.score import load_log, score_log
+
+from .conftest import rapt
+
+
+def test_csv_log_scores_like_the_episode(osc_ckpt_dir, tmp_path):
+    """A CSV deploy log of an episode gives the same verdicts as streaming the episode itself."""
+    eps = generate_oscillators(1, 6.0, "all", seed=21)
+    p = write_csv_log(eps, tmp_path / "log.csv", t0=12.5)
+    s = score_log(osc_ckpt_dir, p)
+    got = s.verdicts[0]
+    mon = Monitor.from_checkpoint(osc_ckpt_dir)
+    ref = [mon.step(eps.obs[0][t], eps.actions[0][t]) for t in range(eps.obs[0].shape[0])]
+    assert len(got) == len(ref)
+    assert [v.is_anomaly for v in got] == [v.is_anomaly for v in ref]
+    np.testing.assert_allclose([v.risk for v in got], [v.risk for v in ref], rtol=1e-5)
+
+
+def test_csv_missing_column_and_blank_cells(osc_ckpt_dir, tmp_path):
+    """A missing column is named; blank cells become a reported gap, not a guessed value."""
+    eps = generate_oscillators(1, 6.0, seed=22)
+    p = write_csv_log(eps, tmp_path / "log.csv")
+    lines = p.read_text().splitlines()
+    header = lines[0].split(",")
+    (tmp_path / "nocol.csv").write_text("\n".join(",".join(r.split(",")[:-1]) for r in lines))
+    with pytest.raises(DataError, match=f"missing column.*{header[-1]}"):
+        score_log(osc_ckpt_dir, tmp_path / "nocol.csv")
+    rows = [r.split(",") for r in lines[1:]]
+    for r in rows[100:120]:  # 0.4 s without observations
+        r[1] = ""
+    (tmp_path / "holes.csv").write_text("\n".join([lines[0]] + [",".join(r) for r in rows]))
+    res = load_log(tmp_path / "holes.csv", Checkpoint.load(osc_ckpt_dir), None)
+    assert len(res.gaps) == 1 and len(res.episodes) == 2
+    assert res.episodes.n_steps == eps.n_steps - 20
+
+
+def test_poisson_bound_rule_of_three():
+    """No event in H hours bounds the rate by -ln(0.05)/H; more events raise the bound."""
+    assert poisson_upper_bound(0, 2.0) == pytest.approx(-math.log(0.05) / 2.0, rel=1e-6)
+    assert poisson_upper_bound(3, 1.0) == pytest.approx(7.754, abs=1e-3)  # chi2(0.95, 8) / 2
+
+
+def test_calibrate_from_logs_reports_alarms_per_hour(osc_ckpt_dir, tmp_path):
+    """Two minutes of CSV logs: cross-validated alarms per hour, its bound and a too-short warning."""
+    ckpt = Checkpoint.load(osc_ckpt_dir)
+    eps = generate_oscillators(6, 20.0, seed=23)
+    logs = [write_csv_log(eps, tmp_path / f"run{i}.csv", episode=i) for i in range(len(eps))]
+    nominal = load_logs(logs, ckpt, None)
+    new, rep = calibrate_from_logs(ckpt, nominal, target_per_hour=1.0, chunk_s=10.0)
+    assert rep["minutes"] == pytest.approx(2.0, abs=0.01) and rep["chunks"] == 12
+    assert rep["false_alarms_per_hour"] == pytest.approx(rep["cv_false_alarms"] / (2 / 60))
+    assert rep["false_alarms_per_hour_upper"] >= poisson_upper_bound(0, 2 / 60) - 1e-9
+    assert "cannot show at most 1 false alarm" in rep["warning"] and "3.0 h" in rep["warning"]
+    assert new.calibration["report"]["deployment"]["cv_false_alarms"] == rep["cv_false_alarms"]
+    assert new.calibration["report"]["n_steps"] > 5000  # refitted on the logs, not the old data
+    # a lenient target that two minutes can support gives no short-data warning
+    _, rep2 = calibrate_from_logs(ckpt, nominal, target_per_hour=500.0, chunk_s=10.0)
+    assert rep2["hours_needed_for_target"] < 2 / 60
+    assert "cannot show" not in rep2.get("warning", "")
+
+
+def test_faulty_logs_raise_the_alarm_rate(osc_ckpt_dir, tmp_path):
+    """Cross-validation is honest: logs with faults in half of them count clearly more alarms."""
+    ckpt = Checkpoint.load(osc_ckpt_dir)
+    nom = generate_oscillators(6, 20.0, seed=24)
+    bad = generate_oscillators(6, 20.0, "all", seed=25)
+    from rapt.data import Episodes
+
+    _, r_nom = calibrate_from_logs(ckpt, nom, chunk_s=10.0)
+    _, r_bad = calibrate_from_logs(
+        ckpt, Episodes.concat([nom.select([0, 1, 2]), bad.select([0, 1, 2])]), chunk_s=10.0
+    )
+    assert r_bad["cv_false_alarms"] > r_nom["cv_false_alarms"]
+
+
+def test_drift_report_finds_the_drifting_body_part(g1_ckpt_dir, g1_nominal, tmp_path):
+    """A slow bias on the leg joint readings shows as legs drifting; arms stay near calibration."""
+    ckpt = Checkpoint.load(g1_ckpt_dir)
+    from rapt.robot_io.unitree import export_lowstate_mcap
+
+    eps = g1_nominal.select([0, 1, 2])
+    legs = [
+        i for i, n in enumerate(eps.dim_names) if n.startswith("q_") and ("hip" in n or "knee" in n)
+    ]
+    bias = np.linspace(0.0, 0.3, eps.n_steps, dtype=np.float32)  # grows over the deployment
+    drifted, k = [], 0
+    for o in eps.obs:
+        o = o.copy()
+        o[:, legs] += bias[k : k + o.shape[0], None]
+        k += o.shape[0]
+        drifted.append(o)
+    eps.obs = drifted
+    p = export_lowstate_mcap(eps, tmp_path / "drift.mcap", gap_s=0.5)
+    rep = drift_report(ckpt, load_log(p, ckpt, "g1"), window_s=2.0, drift_level=0.2)
+    g = rep["groups"]
+    lp, ap = g["legs/position"], g["arms/position"]
+    assert lp["dims"] == 12 and g["legs"]["dims"] == 24  # q and dq of 12 joints (act_ is "actions")
+    assert lp["last_relative"] > lp["relative"][0] + 0.1  # it grows with the bias
+    assert lp["last_relative"] > ap["last_relative"] + 0.1
+    assert lp["trend_per_hour"] > 0 and "legs/position" in rep["drifting_groups"]
+    assert "arms/position" not in rep["drifting_groups"]
+    paths = write_drift(rep, tmp_path / "out")
+    assert json.loads(paths[0].read_text())["groups"]["legs/position"]["dims"] == 12
+    assert (tmp_path / "out" / "drift.png").stat().st_size > 1000
+
+
+def test_cli_calibrate_logs_drift_and_replay(osc_ckpt_dir, tmp_path):
+    """calibrate-logs, drift and monitor --replay run end to end on CSV logs."""
+    eps = generate_oscillators(2, 20.0, seed=26)
+    logs = [write_csv_log(eps, tmp_path / f"r{i}.csv", episode=i) for i in range(2)]
+    r = rapt(
+        "calibrate-logs",
+        osc_ckpt_dir,
+        *logs,
+        "--out",
+        tmp_path / "ck",
+        "--json",
+        tmp_path / "c.json",
+    )
+    assert r.returncode == 0, r.stderr
+    assert "false alarms per hour" in r.stdout and "warning" in r.stdout
+    assert json.loads((tmp_path / "c.json").read_text())["chunks"] == 4
+    r = rapt("drift", tmp_path / "ck", logs[0], "--out", tmp_path / "d", "--window-s", 5)
+    assert r.returncode == 0, r.stderr and (tmp_path / "d" / "drift.json").exists()
+    args = ["monitor", tmp_path / "ck", "--replay", logs[1]]
+    try:
+        import rerun  # noqa: F401
+
+        args += ["--rerun", "--save-rrd", tmp_path / "replay.rrd"]
+    except ImportError:
+        pass
+    r = rapt(*args)
+    assert r.returncode == 0 and "alarm event(s) in 20.0 s" in r.stdout, r.stderr
+    if "--rerun" in args:
+        assert (tmp_path / "replay.rrd").stat().st_size > 1000
