@@ -1,0 +1,282 @@
+"""Language-model providers behind one small interface, the prompt, and robust answer parsing.
+
+A provider turns (prompt, images) into text. ``openai`` talks to any OpenAI-compatible chat
+endpoint (Ollama, llama.cpp server, vLLM, hosted APIs) at a configurable base URL; ``anthropic``
+to the Messages API; ``llama-cpp`` runs a local GGUF model through llama-cpp-python; ``none``
+writes the prompt and images for another tool. API keys come from environment variables and never
+appear in logs or errors. Calls run in a worker thread (:func:`rapt.diagnose.diagnose_async`),
+never on the control thread.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import re
+import shutil
+import urllib.error
+import urllib.request
+from pathlib import Path
+from typing import Any, Protocol
+
+from rapt._deps import require
+from rapt.diagnose.taxonomy import Cause
+from rapt.errors import ConfigError, RaptError
+
+PROVIDERS = ("offline", "none", "openai", "anthropic", "llama-cpp")
+
+
+class ProviderError(RaptError):
+    """A provider failed (network, HTTP status, timeout); the message carries no secret."""
+
+
+class Provider(Protocol):
+    name: str
+
+    def complete(self, prompt: str, images: list[Path]) -> str: ...
+
+
+def _post(url: str, body: dict, headers: dict[str, str], timeout: float) -> dict:
+    req = urllib.request.Request(url, data=json.dumps(body).encode(), method="POST",
+                                 headers={"content-type": "application/json", **headers})
+    try:
+        with urllib.request.urlopen(req, timeout=timeout) as resp:
+            return json.loads(resp.read().decode())
+    except urllib.error.HTTPError as exc:
+        raise ProviderError(f"POST {url}: HTTP {exc.code} {exc.reason}") from None
+    except (urllib.error.URLError, TimeoutError, OSError) as exc:
+        raise ProviderError(f"POST {url}: {exc} (timeout {timeout:g} s); check --base-url") from None
+    except json.JSONDecodeError:
+        raise ProviderError(f"POST {url}: the answer is not JSON") from None
+
+
+def _b64(path: Path) -> str:
+    return base64.b64encode(path.read_bytes()).decode()
+
+
+def _key(env: str, required: bool) -> str | None:
+    key = os.environ.get(env)
+    if required and not key:
+        raise ConfigError(f"environment variable {env} is empty; export your API key there "
+                          "(it is read, never logged)")
+    return key
+
+
+class OpenAICompatible:
+    """``POST {base_url}/chat/completions``; images as data URLs."""
+
+    name = "openai"
+
+    def __init__(self, model: str, base_url: str = "https://api.openai.com/v1",
+                 api_key_env: str = "OPENAI_API_KEY", timeout: float = 60.0,
+                 send_images: bool = True):
+        self.model, self.base_url, self.timeout = model, base_url.rstrip("/"), timeout
+        self.api_key_env, self.send_images = api_key_env, send_images
+
+    def complete(self, prompt: str, images: list[Path]) -> str:
+        content: list[dict] = [{"type": "text", "text": prompt}]
+        if self.send_images:
+            content += [{"type": "image_url",
+                         "image_url": {"url": f"data:image/png;base64,{_b64(p)}"}} for p in images]
+        key = _key(self.api_key_env, required=False)  # local servers need none
+        headers = {"authorization": f"Bearer {key}"} if key else {}
+        out = _post(f"{self.base_url}/chat/completions",
+                    {"model": self.model, "temperature": 0,
+                     "messages": [{"role": "user", "content": content}]}, headers, self.timeout)
+        try:
+            return out["choices"][0]["message"]["content"]
+        except (KeyError, IndexError, TypeError):
+            raise ProviderError("chat/completions answer has no choices[0].message.content") from None
+
+
+class Anthropic:
+    """``POST {base_url}/v1/messages``."""
+
+    name = "anthropic"
+
+    def __init__(self, model: str, base_url: str = "https://api.anthropic.com",
+                 api_key_env: str = "ANTHROPIC_API_KEY", timeout: float = 60.0):
+        self.model, self.base_url, self.timeout = model, base_url.rstrip("/"), timeout
+        self.api_key_env = api_key_env
+
+    def complete(self, prompt: str, images: list[Path]) -> str:
+        content: list[dict] = [{"type": "image", "source": {"type": "base64",
+                                "media_type": "image/png", "data": _b64(p)}} for p in images]
+        content.append({"type": "text", "text": prompt})
+        headers = {"x-api-key": _key(self.api_key_env, required=True) or "",
+                   "anthropic-version": "2023-06-01"}
+        out = _post(f"{self.base_url}/v1/messages",
+                    {"model": self.model, "max_tokens": 1024,
+                     "messages": [{"role": "user", "content": content}]}, headers, self.timeout)
+        try:
+            return "".join(b.get("text", "") for b in out["content"])
+        except (KeyError, TypeError):
+            raise ProviderError("messages answer has no content blocks") from None
+
+
+class LlamaCpp:
+    """A local GGUF model through llama-cpp-python (text only)."""
+
+    name = "llama-cpp"
+
+    def __init__(self, model_path: str, n_ctx: int = 8192, max_tokens: int = 512):
+        llama_cpp = require("llama_cpp", extra="llm", purpose="the llama-cpp provider")
+        if not Path(model_path).exists():
+            raise ConfigError(f"--model {model_path}: no such GGUF file")
+        self.llm = llama_cpp.Llama(model_path=model_path, n_ctx=n_ctx, verbose=False)
+        self.max_tokens = max_tokens
+
+    def complete(self, prompt: str, images: list[Path]) -> str:
+        out = self.llm.create_chat_completion(messages=[{"role": "user", "content": prompt}],
+                                              max_tokens=self.max_tokens, temperature=0)
+        return out["choices"][0]["message"]["content"]
+
+
+class NoProvider:
+    """Writes ``prompt.txt`` and the images to ``out_dir`` and answers nothing."""
+
+    name = "none"
+
+    def __init__(self, out_dir: str | os.PathLike):
+        self.out_dir = Path(out_dir)
+
+    def complete(self, prompt: str, images: list[Path]) -> str:
+        d = self.out_dir / "prompt"
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "prompt.txt").write_text(prompt)
+        for p in images:
+            if p.resolve() != (d / p.name).resolve():
+                shutil.copy(p, d / p.name)
+        return ""
+
+
+def make_provider(name: str, model: str | None = None, base_url: str | None = None,
+                  api_key_env: str | None = None, timeout: float = 60.0,
+                  out_dir: str | os.PathLike = ".") -> Provider | None:
+    """Build a provider by name; ``offline`` gives None (the rule-based classifier)."""
+    if name not in PROVIDERS:
+        raise ConfigError(f"unknown provider {name!r}; known: {', '.join(PROVIDERS)}")
+    if name == "offline":
+        return None
+    if name == "none":
+        return NoProvider(out_dir)
+    if not model:
+        raise ConfigError(f"provider {name!r} needs --model (a model name, or a GGUF path)")
+    if name == "openai":
+        return OpenAICompatible(model, base_url or "https://api.openai.com/v1",
+                                api_key_env or "OPENAI_API_KEY", timeout)
+    if name == "anthropic":
+        return Anthropic(model, base_url or "https://api.anthropic.com",
+                         api_key_env or "ANTHROPIC_API_KEY", timeout)
+    return LlamaCpp(model)
+
+
+def build_prompt(evidence: dict[str, Any], taxonomy: list[Cause]) -> str:
+    """The diagnosis prompt: taxonomy, evidence without the ground truth, answer format."""
+    shown = {k: v for k, v in evidence.items() if k not in ("ground_truth", "figures", "config")}
+    classes = "\n".join(f"{c.id}. {c.name}: {c.description}" for c in taxonomy)
+    return (
+        "You diagnose why a learned robot policy's deployment monitor raised an alarm. The "
+        "evidence comes from proprioception only: integrated-gradient saliency of the monitor's "
+        "prediction error over the last seconds (which dimensions and body parts, onset), the "
+        "gate that fired, and kinematic signatures (frozen: exact repeats; jump: step change over "
+        "the usual step; amplitude_ratio and roughness_ratio: after / before onset).\n\n"
+        f"Root-cause classes:\n{classes}\n\nEvidence (JSON):\n{json.dumps(shown, indent=1)}\n\n"
+        "Answer with JSON only: {\"ranking\": [{\"id\": <class number>, \"reasoning\": "
+        "\"<one sentence>\"}, ...]} with exactly 3 entries, most likely first."
+    )
+
+
+_FENCE = re.compile(r"```(?:json)?\s*(.*?)```", re.S)
+
+
+def _json_candidates(text: str) -> list[str]:
+    out = [m.group(1) for m in _FENCE.finditer(text)]
+    start = text.find("{")
+    while start >= 0:  # every balanced {...} from each opening brace
+        depth = 0
+        for k in range(start, len(text)):
+            depth += {"{": 1, "}": -1}.get(text[k], 0)
+            if depth == 0:
+                out.append(text[start:k + 1])
+                break
+        start = text.find("{", start + 1)
+    bracket = re.search(r"\[.*\]", text, re.S)
+    if bracket:
+        out.append(bracket.group(0))
+    return out
+
+
+def _loads(s: str) -> Any:
+    for attempt in (s, re.sub(r",\s*([}\]])", r"\1", s).replace("'", '"')):
+        try:
+            return json.loads(attempt)
+        except json.JSONDecodeError:
+            continue
+    return None
+
+
+def _entry_id(e: Any, by_name: dict[str, int]) -> int | None:
+    if isinstance(e, (int, float)) or (isinstance(e, str) and e.strip().isdigit()):
+        return int(e)
+    if isinstance(e, dict):
+        for k in ("id", "class", "category", "cause", "number", "class_id", "category_id"):
+            if k in e:
+                return _entry_id(e[k], by_name)
+        if "name" in e:
+            return _entry_id(e["name"], by_name)
+    if isinstance(e, str):
+        m = re.search(r"\d+", e)
+        if m:
+            return int(m.group(0))
+        return by_name.get(e.strip().lower())
+    return None
+
+
+def _mentions(line: str, taxonomy: list[Cause], ids: dict[int, Cause]) -> list[tuple[int, str]]:
+    """Class mentions in one line, in reading order: "#9", "category 9", names, "2. 5 - ..."."""
+    low = line.lower()
+    hits = [(m.start(), int(m.group(1))) for m in
+            re.finditer(r"(?:class|category|cause|#|id)\s*:?\s*(\d+)", line, re.I)]
+    for c in taxonomy:
+        for name in (c.name.lower(), c.key):
+            k = low.find(name)
+            if k >= 0:
+                hits.append((k, c.id))
+    if not hits:
+        m = re.match(r"\s*(?:\d+[.)]\s+)?(\d+)\b", line)
+        hits = [(0, int(m.group(1)))] if m else []
+    return [(i, line.strip()) for _, i in sorted(hits) if i in ids]
+
+
+def parse_ranking(text: str, taxonomy: list[Cause], top: int = 3) -> list[dict[str, Any]]:
+    """Ranked causes from a model's answer: JSON (fenced, embedded, trailing commas, single
+    quotes), then numbered lines ("1. 5 - ...", "#12"), then class names. Unknown ids are
+    dropped, duplicates kept once. Returns ``[{"id", "key", "name", "reasoning"}]``, maybe empty."""
+    ids = {c.id: c for c in taxonomy}
+    by_name = {c.name.lower(): c.id for c in taxonomy} | {c.key: c.id for c in taxonomy}
+    found: list[tuple[int, str]] = []
+    for cand in _json_candidates(text):
+        obj = _loads(cand)
+        if isinstance(obj, dict):
+            obj = next((obj[k] for k in ("ranking", "causes", "top3", "top_3", "diagnosis",
+                                        "answer", "categories") if k in obj), [obj])
+        if isinstance(obj, list):
+            for e in obj:
+                i = _entry_id(e, by_name)
+                why = e.get("reasoning") or e.get("reason") or "" if isinstance(e, dict) else ""
+                if i in ids:
+                    found.append((i, str(why)))
+        if found:
+            break
+    if not found:
+        for line in text.splitlines():
+            found += _mentions(line, taxonomy, ids)
+    out, seen = [], set()
+    for i, why in found:
+        if i not in seen:
+            seen.add(i)
+            c = ids[i]
+            out.append({"id": c.id, "key": c.key, "name": c.name, "reasoning": why})
+    return out[:top]
