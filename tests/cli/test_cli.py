@@ -20,7 +20,8 @@ def test_train_calibrate_evaluate_in_every_format(tmp_path, suffix):
     """Each supported format goes through the whole pipeline and writes metrics JSON."""
     nominal, test, ckpt = tmp_path / f"nom{suffix}", tmp_path / f"test{suffix}", tmp_path / "ckpt"
     assert rapt("synth", nominal, "--episodes", 12, "--seconds", 4).returncode == 0
-    assert rapt("synth", test, "--episodes", 8, "--seconds", 4, "--faults", "all", "--seed", 5).returncode == 0
+    assert rapt("synth", test, "--episodes", 16, "--seconds", 4, "--faults", "all", "--seed", 5,
+                "--nominal-fraction", 0.5).returncode == 0
     r = rapt("train", nominal, "--out", ckpt, "--preset", "tiny", "--max-updates", 20,
              "--objective", "forward_dynamics")
     assert r.returncode == 0, r.stderr
@@ -30,7 +31,7 @@ def test_train_calibrate_evaluate_in_every_format(tmp_path, suffix):
     r = rapt("evaluate", ckpt, test, "--json", tmp_path / "m.json")
     assert r.returncode == 0, r.stderr
     m = json.loads((tmp_path / "m.json").read_text())
-    assert m["anomalous"] == 8 and 0.0 <= m["episode_auroc"] <= 1.0
+    assert m["anomalous"] == 8 and m["nominal"] == 8 and 0.0 <= m["episode_auroc"] <= 1.0
     r = rapt("info", ckpt)
     assert r.returncode == 0 and "forward_dynamics" in r.stdout and "target_far" in r.stdout
 

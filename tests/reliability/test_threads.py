@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 
@@ -27,7 +28,7 @@ def test_streaming_while_another_thread_scores_offline_and_runs_torch(tiny_ckpt,
     scorer = Scorer(tiny_ckpt)
     mon = Monitor(BatchMonitor(scorer, Calibration.from_dict(tiny_ckpt.calibration)))
     expected = _stream(mon, eps, 1)
-    offline_expected = scorer.score_episodes(tiny_episodes)
+    offline_expected = scorer.score_episodes(eps)
 
     stop = threading.Event()
     errors: list[BaseException] = []
@@ -37,7 +38,7 @@ def test_streaming_while_another_thread_scores_offline_and_runs_torch(tiny_ckpt,
         try:
             a = torch.randn(256, 256, generator=torch.Generator().manual_seed(0))
             while not stop.is_set():
-                offline_results.append(scorer.score_episodes(tiny_episodes))
+                offline_results.append(scorer.score_episodes(eps))
                 for _ in range(5):
                     a = torch.tanh(a @ a.T / 256.0)
         except BaseException as exc:  # noqa: BLE001 - reported to the main thread below
@@ -46,7 +47,11 @@ def test_streaming_while_another_thread_scores_offline_and_runs_torch(tiny_ckpt,
     worker = threading.Thread(target=background, daemon=True)
     worker.start()
     try:
+        # keep the control thread streaming until the background has finished real work
         streamed = _stream(mon, eps, 3)
+        deadline = time.monotonic() + 120
+        while not offline_results and not errors and time.monotonic() < deadline:
+            streamed += _stream(mon, eps, 1)
     finally:
         stop.set()
         worker.join(timeout=60)

@@ -194,11 +194,18 @@ def synth(
     seconds: float = typer.Option(10.0, help="Episode length in seconds."),
     faults: str = typer.Option("none", help="none, all, bias, freeze, scale or gain."),
     seed: int = typer.Option(0, help="Seed; episode i depends only on (seed, i)."),
+    nominal_fraction: float = typer.Option(0.0, help="With --faults: this fraction of the episodes "
+                                           "is nominal (a labelled test set)."),
 ) -> None:
     """Generate the synthetic coupled-oscillator system (for trying rapt without a simulator)."""
+    from rapt.data import Episodes
     from rapt.data.synthetic import generate_oscillators
 
-    eps = generate_oscillators(episodes, seconds, faults, seed=seed)
+    n_nom = round(episodes * nominal_fraction) if faults != "none" else 0
+    parts = [generate_oscillators(episodes - n_nom, seconds, faults, seed=seed)]
+    if n_nom:
+        parts.append(generate_oscillators(n_nom, seconds, "none", seed=seed + 7919))
+    eps = Episodes.concat(parts)
     eps.save(out)
     console.print(f"{len(eps)} episodes ({eps.n_steps} steps, {eps.obs_dim} dims) -> {out}")
 

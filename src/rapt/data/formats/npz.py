@@ -48,11 +48,13 @@ def write_npz(episodes: Episodes, path: Path) -> None:
 def read_npz(path: Path) -> Episodes:
     with np.load(path, allow_pickle=False) as z:
         keys = set(z.files)
-        numbers = sorted(int(m.group(1)) for k in keys if (m := _SEQ.match(k)))
+        numbered = {int(m.group(1)): m.group(1) for k in keys if (m := _SEQ.match(k))}
+        numbers = sorted(numbered)
         if not numbers:
             raise DataError(f"{path}: no 'seq_00000'-style observation keys; found {sorted(keys)[:8]}")
-        width = len(next(k for k in keys if _SEQ.match(k))) - 4
-        key = lambda prefix, n: f"{prefix}_{n:0{width}d}"  # noqa: E731
+        if len(numbers) != sum(1 for k in keys if _SEQ.match(k)):
+            raise DataError(f"{path}: two observation keys share an episode number (e.g. seq_1, seq_01)")
+        key = lambda prefix, n: f"{prefix}_{numbered[n]}"  # noqa: E731
         if "dim_names" not in keys:
             raise DataError(f"{path}: key 'dim_names' is missing; add the observation names")
         hdr = json.loads(str(z["header"])) if "header" in keys else {}
@@ -65,7 +67,7 @@ def read_npz(path: Path) -> Episodes:
         action_names = [str(x) for x in z["action_names"]] if "action_names" in keys else None
         has_lab = all(key("lab", n) in keys for n in numbers)
         extras = {
-            name: [z[f"x_{name}__{n:0{width}d}"] for n in numbers]
+            name: [z[f"x_{name}__{numbered[n]}"] for n in numbers]
             for name in hdr.get("extras", {})
         }
         n_ep = len(numbers)
