@@ -49,10 +49,10 @@ def run_demo(out: Path, synthetic: bool = False, quick: bool = False) -> dict:
                   f"{len(test)} test episodes ({int(test.labels.sum())} faulted)")
     nominal.save(out / "nominal.npz")
     test.save(out / "test.npz")
-    split = split_episodes(nominal, (0.6, 0.15, 0.25), seed=0)
+    split = split_episodes(nominal, (0.5, 0.1, 0.4), seed=0)
     objective = "forward_dynamics" if nominal.actions is not None else "reconstruction"
     model = preset("tiny" if quick else "cpu", nominal.obs_dim, nominal.action_dim, objective=objective)
-    cfg = TrainConfig(max_updates=300 if quick else 2500, eval_every=100, patience=6)
+    cfg = TrainConfig(max_updates=300 if quick else 2000, eval_every=100, patience=6)
     console.print(f"training {objective} model ({parameter_count(model):,} parameters)")
     ckpt = train_model(split.train, split.val, model, cfg, out_dir=out / "checkpoint")
     ckpt, _ = calibrate_checkpoint(ckpt, split.calib)

@@ -20,7 +20,7 @@ class Normalizer:
     std: np.ndarray
 
     @staticmethod
-    def fit(arrays: list[np.ndarray], min_std: float = 1e-3, rel_floor: float = 1e-3) -> "Normalizer":
+    def fit(arrays: list[np.ndarray], min_std: float = 1e-3, rel_floor: float = 1e-3) -> Normalizer:
         """Statistics over all steps of ``arrays`` (each (T_i, D)).
 
         The floor is ``max(min_std, rel_floor * scale)`` with ``scale`` the dimension's mean

@@ -21,16 +21,8 @@ from rapt.errors import DataError
 from rapt.robot_io import mapping as _mapping
 from rapt.robot_io.mapping import Mapping, mapping_from_dict
 from rapt.robot_io.messages import encoder, schema_text, short_name
+from rapt.robots.g1 import JOINTS as G1_JOINTS  # noqa: F401 (re-exported)
 
-G1_JOINTS = (
-    "left_hip_pitch", "left_hip_roll", "left_hip_yaw", "left_knee", "left_ankle_pitch",
-    "left_ankle_roll", "right_hip_pitch", "right_hip_roll", "right_hip_yaw", "right_knee",
-    "right_ankle_pitch", "right_ankle_roll", "waist_yaw", "waist_roll", "waist_pitch",
-    "left_shoulder_pitch", "left_shoulder_roll", "left_shoulder_yaw", "left_elbow",
-    "left_wrist_roll", "left_wrist_pitch", "left_wrist_yaw", "right_shoulder_pitch",
-    "right_shoulder_roll", "right_shoulder_yaw", "right_elbow", "right_wrist_roll",
-    "right_wrist_pitch", "right_wrist_yaw",
-)  # fmt: skip
 """LowState motor slots 0-28 of the 29-DoF G1."""
 N_MOTOR_SLOTS = 35
 

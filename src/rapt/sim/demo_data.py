@@ -13,13 +13,14 @@ from rapt.sim.faults import FAULTS
 def demo_datasets(out: Path, quick: bool = False, workers: int = 2) -> tuple[Episodes, Episodes, str]:
     """Collect (or reuse from ``out``) nominal training walks and a half-faulted test set.
 
-    Full: 48 nominal walks of 20 s for training and calibration; 30 nominal and 45 faulted
-    walks (3 per fault category, random onsets) of 20 s for testing. Quick: a few 8 s walks.
+    Full: 96 nominal walks of 20 s for training, validation and calibration (the per-dimension
+    gates need many calibration steps); 30 nominal and 45 faulted walks (3 per fault category,
+    random onsets) of 20 s for testing. Quick: a few 8 s walks.
     """
     if not assets_available():
         raise ImportError(f"G1 assets are not installed: {install_hint()}")
-    n_nom, n_test_nom, per_fault, seconds = (12, 6, 1, 8.0) if quick else (48, 30, 3, 20.0)
-    tag = "quick" if quick else "full"
+    n_nom, n_test_nom, per_fault, seconds = (12, 6, 1, 8.0) if quick else (96, 30, 3, 20.0)
+    tag = f"{n_nom}x{seconds:g}s"
     paths = {k: out / f"g1_{k}_{tag}.npz" for k in ("nominal", "test_nominal", "test_faulted")}
     plans = {
         "nominal": dict(episodes=n_nom, faults="none", seed=1000),

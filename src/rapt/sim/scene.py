@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rapt._deps import require
+from rapt.robots.g1 import JOINTS  # noqa: F401 (re-exported)
 from rapt.sim.assets import robot_xml
 
 PHYSICS_DT = 0.005
@@ -21,16 +22,6 @@ DECIMATION = 4
 """Physics steps per control step: the policies run at 50 Hz."""
 CONTROL_DT = PHYSICS_DT * DECIMATION
 
-JOINTS = (
-    "left_hip_pitch", "left_hip_roll", "left_hip_yaw", "left_knee", "left_ankle_pitch",
-    "left_ankle_roll", "right_hip_pitch", "right_hip_roll", "right_hip_yaw", "right_knee",
-    "right_ankle_pitch", "right_ankle_roll", "waist_yaw", "waist_roll", "waist_pitch",
-    "left_shoulder_pitch", "left_shoulder_roll", "left_shoulder_yaw", "left_elbow",
-    "left_wrist_roll", "left_wrist_pitch", "left_wrist_yaw", "right_shoulder_pitch",
-    "right_shoulder_roll", "right_shoulder_yaw", "right_elbow", "right_wrist_roll",
-    "right_wrist_pitch", "right_wrist_yaw",
-)  # fmt: skip
-"""The 29 joints in policy order (MJCF names add ``_joint``)."""
 LEG_JOINTS = tuple(range(12))
 
 _LEG_Q0 = [-0.312, 0.0, 0.0, 0.669, -0.363, 0.0]

@@ -11,6 +11,8 @@ import numpy as np
 from rapt.data.episodes import Episodes
 from rapt.errors import DataError
 
+Columns = dict[str, np.ndarray]
+
 ACTION = "action:"
 EXTRA = "extra:"
 STEP_LABEL = "step_label"
@@ -81,3 +83,26 @@ def extras_from_columns(
             for c in cols
         ]
     return out
+
+
+def episodes_from_tables(tables: list[Columns], hdr: dict, sources: list[str], source: str) -> Episodes:
+    """Build the set from per-episode column tables, using the rapt header where there is one."""
+    obs_names, act_names = split_columns(list(tables[0]), sources[0])
+    if hdr:
+        obs_names, act_names = hdr["dim_names"], hdr["action_names"] or []
+    parts = [episode_from_columns(t, obs_names, act_names, s) for t, s in zip(tables, sources)]
+    obs, act, lab = zip(*parts)
+    return Episodes(
+        obs=list(obs),
+        dim_names=obs_names,
+        actions=list(act) if act_names else None,
+        action_names=act_names or None,
+        dt=hdr.get("dt", 0.02),
+        labels=hdr.get("labels"),
+        onsets=hdr.get("onsets"),
+        faults=hdr.get("faults"),
+        step_labels=list(lab) if lab[0] is not None else None,
+        extras=extras_from_columns(tables, hdr.get("extras", {})),
+        meta=hdr.get("meta"),
+        source=source,
+    )

@@ -16,7 +16,7 @@ import numpy as np
 from rapt._atomic import atomic_path
 from rapt.data.episodes import Episodes
 from rapt.data.formats._common import dumps, header
-from rapt.data.formats._table import episode_columns, episode_from_columns, extras_from_columns, split_columns
+from rapt.data.formats._table import episode_columns, episodes_from_tables
 from rapt.errors import DataError
 
 INDEX = "episodes.json"
@@ -74,22 +74,4 @@ def read_csv_dir(path: Path) -> Episodes:
         except ValueError as exc:
             raise DataError(f"{f}: non-numeric value ({exc}); keep only numbers below the header") from exc
         tables.append({c: mat[:, j] for j, c in enumerate(names)})
-    obs_names, act_names = split_columns(list(tables[0]), str(files[0]))
-    if hdr:
-        obs_names, act_names = hdr["dim_names"], hdr["action_names"] or []
-    parts = [episode_from_columns(t, obs_names, act_names, str(f)) for t, f in zip(tables, files)]
-    obs, act, lab = zip(*parts)
-    return Episodes(
-        obs=list(obs),
-        dim_names=obs_names,
-        actions=list(act) if act_names else None,
-        action_names=act_names or None,
-        dt=hdr.get("dt", 0.02),
-        labels=hdr.get("labels"),
-        onsets=hdr.get("onsets"),
-        faults=hdr.get("faults"),
-        step_labels=list(lab) if lab[0] is not None else None,
-        extras=extras_from_columns(tables, hdr.get("extras", {})),
-        meta=hdr.get("meta"),
-        source=str(path),
-    )
+    return episodes_from_tables(tables, hdr, [str(f) for f in files], str(path))

@@ -15,12 +15,7 @@ from rapt._atomic import atomic_path
 from rapt._deps import require
 from rapt.data.episodes import Episodes
 from rapt.data.formats._common import dumps, header
-from rapt.data.formats._table import (
-    episode_columns,
-    episode_from_columns,
-    extras_from_columns,
-    split_columns,
-)
+from rapt.data.formats._table import episode_columns, episodes_from_tables
 from rapt.errors import DataError
 
 _KEY = b"rapt"
@@ -50,25 +45,7 @@ def read_parquet(path: Path) -> Episodes:
     data = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}
     ep_ids = data["episode"]
     ids = np.unique(ep_ids)
-    obs_names, act_names = split_columns(list(data), str(path))
-    if hdr is not None:
-        obs_names, act_names = hdr["dim_names"], hdr["action_names"] or []
     order = np.argsort(ep_ids, kind="stable")
     bounds = np.searchsorted(ep_ids[order], ids, side="left").tolist() + [len(order)]
     per_ep = [{k: v[order[a:b]] for k, v in data.items()} for a, b in zip(bounds[:-1], bounds[1:])]
-    obs, act, lab = zip(*(episode_from_columns(c, obs_names, act_names, str(path)) for c in per_ep))
-    hdr = hdr or {}
-    return Episodes(
-        obs=list(obs),
-        dim_names=obs_names,
-        actions=list(act) if act_names else None,
-        action_names=act_names or None,
-        dt=hdr.get("dt", 0.02),
-        labels=hdr.get("labels"),
-        onsets=hdr.get("onsets"),
-        faults=hdr.get("faults"),
-        step_labels=list(lab) if lab[0] is not None else None,
-        extras=extras_from_columns(per_ep, hdr.get("extras", {})),
-        meta=hdr.get("meta"),
-        source=str(path),
-    )
+    return episodes_from_tables(per_ep, hdr or {}, [str(path)] * len(per_ep), str(path))

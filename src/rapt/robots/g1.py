@@ -1,0 +1,12 @@
+"""Unitree G1 29-DoF: joint order used by its policies and by the LowState motor slots 0-28."""
+
+JOINTS = (
+    "left_hip_pitch", "left_hip_roll", "left_hip_yaw", "left_knee", "left_ankle_pitch",
+    "left_ankle_roll", "right_hip_pitch", "right_hip_roll", "right_hip_yaw", "right_knee",
+    "right_ankle_pitch", "right_ankle_roll", "waist_yaw", "waist_roll", "waist_pitch",
+    "left_shoulder_pitch", "left_shoulder_roll", "left_shoulder_yaw", "left_elbow",
+    "left_wrist_roll", "left_wrist_pitch", "left_wrist_yaw", "right_shoulder_pitch",
+    "right_shoulder_roll", "right_shoulder_yaw", "right_elbow", "right_wrist_roll",
+    "right_wrist_pitch", "right_wrist_yaw",
+)  # fmt: skip
+"""The 29 joints in policy order (MJCF names add ``_joint``)."""
