@@ -143,3 +143,17 @@ def test_uncalibrated_checkpoint_says_how_to_calibrate(tmp_path, dynamics_ckpt):
 def test_calibration_round_trips_through_json(dynamics_ckpt):
     cal = Calibration.from_dict(dynamics_ckpt.calibration)
     assert Calibration.from_dict(cal.to_dict()).to_dict() == cal.to_dict()
+
+
+def test_staleness_check_flags_a_frozen_sensor_and_a_stuck_clock(dynamics_dir, test_set):
+    """With check_staleness, a channel frozen past its nominal maximum and a repeated timestamp alarm."""
+    mon = Monitor.from_checkpoint(dynamics_dir, check_staleness=True)
+    ep = test_set[0]
+    frozen = [mon.step(np.r_[ep.obs[0][:1], ep.obs[t][1:]], ep.actions[t], timestamp=t * 0.02)
+              for t in range(200)]
+    assert any(v.data_quality and "frozen" in v.data_quality for v in frozen)
+    mon.reset()
+    ok = [mon.step(ep.obs[t], ep.actions[t], timestamp=t * 0.02) for t in range(200)]
+    assert not any(v.data_quality for v in ok)
+    v = mon.step(ep.obs[200], ep.actions[200], timestamp=199 * 0.02)
+    assert v.is_anomaly and "stale" in v.data_quality

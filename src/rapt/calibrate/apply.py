@@ -10,6 +10,7 @@ from rapt.data.episodes import Episodes
 from rapt.data.splits import split_indices
 from rapt.errors import DataError
 from rapt.monitor.scorer import Scorer
+from rapt.monitor.staleness import StalenessGuard
 
 
 def calibrate_checkpoint(
@@ -41,6 +42,7 @@ def calibrate_checkpoint(
         holdout = [traces[i] for i in perm[:n_hold]]
         traces = [traces[i] for i in perm[n_hold:]]
     calib = fit_calibration(traces, ckpt.dim_names, cfg, holdout=holdout)
+    calib.staleness = StalenessGuard().fit(nominal).to_dict()
     calib.report["source"] = nominal.source
     calib.report["dropped_anomalous"] = int(dropped)
     calib.report["seconds"] = float(nominal.n_steps * nominal.dt)

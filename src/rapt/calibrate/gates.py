@@ -77,6 +77,8 @@ class Calibration:
     range_hi: np.ndarray
     risk_scale: float = 1.0
     report: dict[str, Any] = field(default_factory=dict)
+    staleness: dict[str, Any] | None = None
+    """Longest nominal unchanged run per channel (:class:`rapt.monitor.staleness.StalenessGuard`)."""
 
     def risks(self, scores: np.ndarray, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per-dimension local risk (..., D), global risk (...), per-dimension range risk (..., D)."""
@@ -106,6 +108,7 @@ class Calibration:
             "range_hi": self.range_hi.tolist(),
             "risk_scale": self.risk_scale,
             "report": self.report,
+            "staleness": self.staleness,
         }
 
     @staticmethod
@@ -122,6 +125,7 @@ class Calibration:
             range_hi=arr("range_hi"),
             risk_scale=float(d.get("risk_scale", 1.0)),
             report=dict(d.get("report", {})),
+            staleness=d.get("staleness"),
         )
 
 

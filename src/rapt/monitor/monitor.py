@@ -152,30 +152,49 @@ class BatchMonitor:
 class Monitor:
     """The streaming monitor for one robot: ``reset()``, then ``step(obs, action)`` at 50 Hz."""
 
-    def __init__(self, batch: BatchMonitor) -> None:
+    def __init__(self, batch: BatchMonitor, check_staleness: bool = False) -> None:
         if batch.num_envs != 1:
             raise ValueError("Monitor wraps a single-stream BatchMonitor")
         self._batch = batch
         self.dim_names = batch.dim_names
         self.calibration = batch.calibration
+        self._guard = None
+        if check_staleness:
+            from rapt.monitor.staleness import StalenessGuard
+
+            if batch.calibration.staleness is None:
+                raise NotFittedError("calibration has no staleness statistics; run 'rapt calibrate' again")
+            self._guard = StalenessGuard.from_dict(batch.calibration.staleness)
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike) -> Monitor:
-        """Load a calibrated checkpoint directory (see :mod:`rapt.checkpoint`) or exported ``.onnx``."""
-        return cls(BatchMonitor.from_checkpoint(path, num_envs=1))
+    def from_checkpoint(cls, path: str | os.PathLike, check_staleness: bool = False) -> Monitor:
+        """Load a calibrated checkpoint directory (see :mod:`rapt.checkpoint`) or exported ``.onnx``.
+
+        With ``check_staleness`` a channel frozen for longer than in any nominal calibration
+        episode, or a timestamp that does not advance, is flagged as a data-quality anomaly.
+        """
+        return cls(BatchMonitor.from_checkpoint(path, num_envs=1), check_staleness)
 
     def reset(self) -> None:
         """Start a new episode: clears the recurrent state and the warm-up counter."""
         self._batch.reset()
+        if self._guard is not None:
+            self._guard.reset()
 
-    def step(self, obs, action=None) -> Verdict:
-        """Score one observation (D,) with the action (A,) taken after it (dynamics objective)."""
+    def step(self, obs, action=None, timestamp: float | None = None) -> Verdict:
+        """Score one observation (D,) with the action (A,) taken after it (dynamics objective).
+
+        ``timestamp`` (seconds) is only used by the staleness check.
+        """
         t = int(self._batch.state.t[0])
         try:
             v = self._batch.step(obs, None if action is None else action)
+            stale = None if self._guard is None else self._guard.step(obs, timestamp)
         except Exception as exc:  # the control loop must never see an exception
             return Verdict(t, True, float("inf"), {}, (), np.zeros(len(self.dim_names), np.float32),
                            data_quality=f"monitor error: {type(exc).__name__}: {exc}")
+        if stale is not None and v.reason[0] is None:
+            v.reason[0], v.is_anomaly[0] = stale, True
         scale = self.calibration.risk_scale
         triggered: tuple[str, ...] = ()
         if v.is_anomaly[0] and not v.bad_input[0]:

@@ -15,12 +15,13 @@ from rapt.model.config import ModelConfig
 LOG_2PI = math.log(2 * math.pi)
 
 
-def _silu(x: np.ndarray) -> np.ndarray:
-    return x / (1.0 + np.exp(-x))
-
-
 def _sigmoid(x: np.ndarray) -> np.ndarray:
-    return 1.0 / (1.0 + np.exp(-x))
+    # tanh form: no overflow for large |x|
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+def _silu(x: np.ndarray) -> np.ndarray:
+    return x * _sigmoid(x)
 
 
 def _softplus(x: np.ndarray) -> np.ndarray:
