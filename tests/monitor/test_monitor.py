@@ -157,3 +157,37 @@ def test_staleness_check_flags_a_frozen_sensor_and_a_stuck_clock(dynamics_dir, t
     assert not any(v.data_quality for v in ok)
     v = mon.step(ep.obs[200], ep.actions[200], timestamp=199 * 0.02)
     assert v.is_anomaly and "stale" in v.data_quality
+
+
+def test_persistence_and_latching_match_offline_and_hold_until_clear(dynamics_ckpt, test_set, tmp_path):
+    """With 3-of-5 persistence and latching, streamed alarms follow the offline risk and stay raised."""
+    from dataclasses import replace
+
+    from rapt.calibrate.apply import calibrate_checkpoint
+    from rapt.calibrate.gates import GateConfig
+    from rapt.evaluate.report import episode_risks
+
+    nominal = test_set.select(range(40))
+    ck, _ = calibrate_checkpoint(replace(dynamics_ckpt, calibration=None), nominal,
+                                 GateConfig(persistence_k=3, persistence_n=5, latch=True))
+    path = ck.save(tmp_path / "ck")
+    i = 44  # a faulted episode
+    offline = episode_risks(ck, test_set.select([i]))[0]
+    mon = Monitor.from_checkpoint(path)
+    ep = test_set[i]
+    vs = [mon.step(ep.obs[t], ep.actions[t]) for t in range(ep.length)]
+    np.testing.assert_allclose([v.risk for v in vs], offline, rtol=1e-4, atol=1e-5)
+    first = int(np.argmax(offline > 1.0))
+    assert offline.max() > 1.0
+    assert all(v.is_anomaly for v in vs[first:])  # latched
+    assert not any(v.is_anomaly for v in vs[:first])
+    # on a nominal episode: one NaN step latches the alarm until clear()
+    nom = test_set[0]
+    mon.reset()
+    calm = [mon.step(nom.obs[t], nom.actions[t]) for t in range(50)]
+    assert not any(v.is_anomaly for v in calm)
+    mon.step(np.full_like(nom.obs[50], np.nan), nom.actions[50])
+    held = [mon.step(nom.obs[t], nom.actions[t]) for t in range(51, 60)]
+    assert all(v.is_anomaly for v in held) and all(v.risk < 1.0 for v in held)
+    mon.clear()
+    assert not mon.step(nom.obs[60], nom.actions[60]).is_anomaly

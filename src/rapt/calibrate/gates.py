@@ -44,6 +44,12 @@ class GateConfig:
     """Smallest range width in physical units (for dimensions constant during calibration)."""
     warmup_steps: int = 5
     """Steps after reset during which the model gates are masked (recurrent state warming up)."""
+    persistence_k: int = 1
+    """Alarm only when at least k of the last n steps are beyond the boundary (k-of-n)."""
+    persistence_n: int = 1
+    """Window of the k-of-n persistence rule (1: every step decides on its own)."""
+    latch: bool = False
+    """Once raised, the alarm stays until the monitor's ``clear()`` or ``reset()``."""
     mode: Literal["envelope", "target_far"] = "envelope"
     """``envelope``: the paper's max + k sigma rule. ``target_far``: additionally scale the risk
     so that a target fraction of held-out nominal episodes raises an alarm."""
@@ -61,6 +67,11 @@ class GateConfig:
             raise ConfigError("k_local, k_global and range_margin must be >= 0")
         if self.warmup_steps < 0:
             raise ConfigError(f"warmup_steps={self.warmup_steps}; must be >= 0")
+        if not 1 <= self.persistence_k <= self.persistence_n:
+            raise ConfigError(
+                f"persistence_k={self.persistence_k}, persistence_n={self.persistence_n}; "
+                "need 1 <= k <= n (k=n=1 turns persistence off)"
+            )
 
 
 @dataclass
@@ -91,10 +102,17 @@ class Calibration:
         return local, glob, rng
 
     def episode_risk(self, scores: np.ndarray, obs: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        """Combined risk per step (T,) of one episode; model gates count only on ``valid`` steps."""
+        """The streaming monitor's risk per step (T,) of one episode run from a reset.
+
+        Model gates count only on ``valid`` steps after warm-up; the k-of-n rule is applied, so
+        the episode alarms exactly where this exceeds 1.0 (latching only keeps it raised).
+        """
+        valid = np.asarray(valid, bool).copy()
+        valid[: self.config.warmup_steps] = False
         local, glob, rng = self.risks(scores, obs)
         model = np.where(valid, np.maximum(local.max(axis=-1), glob), -np.inf)
-        return np.maximum(model, rng.max(axis=-1)) / self.risk_scale
+        return persistent(np.maximum(model, rng.max(axis=-1)) / self.risk_scale,
+                          self.config.persistence_k, self.config.persistence_n)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -127,6 +145,15 @@ class Calibration:
             report=dict(d.get("report", {})),
             staleness=d.get("staleness"),
         )
+
+
+def persistent(risk: np.ndarray, k: int, n: int) -> np.ndarray:
+    """k-th largest risk over the trailing n steps (T,): above 1.0 iff k of the last n are."""
+    if n == 1:
+        return risk
+    padded = np.concatenate([np.full(n - 1, -np.inf), risk])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, n)
+    return np.partition(windows, n - k, axis=1)[:, n - k]
 
 
 Trace = tuple[np.ndarray, np.ndarray, np.ndarray]

@@ -27,11 +27,17 @@ class Mode(str, Enum):
 
 
 def _gate_config(mode: Mode, target_far: float, k_local: float, k_global: float, use_range: bool,
-                 warmup: int):
+                 warmup: int, persistence: str, latch: bool):
     from rapt.calibrate import GateConfig
+    from rapt.errors import ConfigError
 
-    return GateConfig(k_local=k_local, k_global=k_global, use_range=use_range,
-                      mode=mode.value, target_far=target_far, warmup_steps=warmup)
+    try:
+        k, n = (int(x) for x in persistence.split("/"))
+    except ValueError:
+        raise ConfigError(f"--persistence {persistence!r}; write K/N, e.g. 3/5 (1/1 is off)") from None
+    return GateConfig(k_local=k_local, k_global=k_global, use_range=use_range, mode=mode.value,
+                      target_far=target_far, warmup_steps=warmup, persistence_k=k,
+                      persistence_n=n, latch=latch)
 
 
 @app.command()
@@ -85,6 +91,9 @@ def calibrate_cmd(
     k_global: float = typer.Option(3.0, help="Global margin in sigmas."),
     use_range: bool = typer.Option(True, "--range/--no-range", help="Include the range gate."),
     warmup: int = typer.Option(5, help="Steps after reset with the model gates masked."),
+    persistence: str = typer.Option("1/1", help="K/N: alarm when K of the last N steps are beyond "
+                                    "the boundary; thresholds are calibrated with this rule."),
+    latch: bool = typer.Option(False, help="Keep an alarm raised until clear() or reset()."),
     out: Path | None = typer.Option(None, help="Write to another directory (default: in place)."),
     from_logs: bool = typer.Option(False, "--from-logs", help="NOMINAL is a robot log (MCAP, ROS 2 "
                                    "bag or CSV deploy log): report false alarms per hour."),
@@ -104,7 +113,7 @@ def calibrate_cmd(
 
     ckpt = Checkpoint.load(checkpoint)
     eps = Episodes.load(nominal)
-    cfg = _gate_config(mode, target_far, k_local, k_global, use_range, warmup)
+    cfg = _gate_config(mode, target_far, k_local, k_global, use_range, warmup, persistence, latch)
     ckpt, cal = calibrate_checkpoint(ckpt, eps, cfg)
     ckpt.save(out or checkpoint)
     rep = cal.report

@@ -15,16 +15,11 @@ from rapt.monitor.scorer import Scorer
 
 
 def episode_risks(ckpt: Checkpoint, episodes: Episodes) -> list[np.ndarray]:
-    """Combined risk per step (T_i,) for each episode, as the streaming monitor computes it."""
+    """Risk per step (T_i,) for each episode, as the streaming monitor computes it."""
     if ckpt.calibration is None:
         raise NotFittedError("checkpoint is not calibrated; run 'rapt calibrate' first")
     cal = Calibration.from_dict(ckpt.calibration)
-    out = []
-    for scores, obs, valid in Scorer(ckpt).score_episodes(episodes):
-        v = valid.copy()
-        v[: cal.config.warmup_steps] = False
-        out.append(cal.episode_risk(scores, obs, v))
-    return out
+    return [cal.episode_risk(*trace) for trace in Scorer(ckpt).score_episodes(episodes)]
 
 
 def evaluate(ckpt: Checkpoint, episodes: Episodes, fpr: float = 0.005) -> dict[str, Any]:

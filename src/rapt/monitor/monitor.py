@@ -43,6 +43,12 @@ class BatchMonitor:
         self.num_envs = num_envs
         self.dim_names = scorer.dim_names
         self.state = scorer.init_state(num_envs)
+        cfg = calibration.config
+        self._k, self._n = cfg.persistence_k, cfg.persistence_n
+        # ring[i, t % n] holds stream i's risk t steps after its reset (-inf: no step yet)
+        self._ring = np.full((num_envs, self._n), -np.inf)
+        self._latched = np.zeros(num_envs, bool)
+        self._rows = np.arange(num_envs)
         self._dims = scorer.obs_dim
         self._adims = scorer.cfg.action_dim if scorer.dynamics else 0
         self._safe_obs = scorer.mean.astype(np.float32)
@@ -68,8 +74,15 @@ class BatchMonitor:
         return cls(Scorer(ckpt), Calibration.from_dict(ckpt.calibration), num_envs)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
-        """Reset all streams, or those where ``mask`` (N,) is True."""
-        self.state.reset(None if mask is None else np.asarray(mask, bool))
+        """Reset all streams, or those where ``mask`` (N,) is True (state, warm-up, alarms)."""
+        sel = slice(None) if mask is None else np.asarray(mask, bool)
+        self.state.reset(None if mask is None else sel)
+        self._ring[sel] = -np.inf
+        self._latched[sel] = False
+
+    def clear(self, mask: np.ndarray | None = None) -> None:
+        """Clear latched alarms (all streams, or where ``mask`` is True); the state is kept."""
+        self._latched[slice(None) if mask is None else np.asarray(mask, bool)] = False
 
     def _check(self, x, width: int, what: str) -> tuple[np.ndarray, np.ndarray, list[str | None]]:
         n = self.num_envs
@@ -134,9 +147,15 @@ class BatchMonitor:
         g = np.where(valid, glob, 0.0) / scale
         r_max = rng.max(axis=1) / scale
         risk = np.maximum(np.maximum(l_max, g), r_max)
+        if self._n > 1:  # k-of-n persistence: the k-th largest risk of the last n steps
+            self._ring[self._rows, t_before % self._n] = np.where(bad, -np.inf, risk)
+            risk = np.partition(self._ring, self._n - self._k, axis=1)[:, self._n - self._k]
         risk = np.where(bad | np.isnan(risk), np.inf, risk)
+        alarm = (risk > 1.0) | bad | self._latched
+        if cal.config.latch:
+            self._latched |= alarm
         return BatchVerdict(
-            is_anomaly=(risk > 1.0) | bad,
+            is_anomaly=alarm,
             risk=risk,
             local=l_max,
             global_=g,
@@ -180,6 +199,10 @@ class Monitor:
         self._batch.reset()
         if self._guard is not None:
             self._guard.reset()
+
+    def clear(self) -> None:
+        """Clear a latched alarm (with ``latch=True`` calibration) without resetting the state."""
+        self._batch.clear()
 
     def step(self, obs, action=None, timestamp: float | None = None) -> Verdict:
         """Score one observation (D,) with the action (A,) taken after it (dynamics objective).
