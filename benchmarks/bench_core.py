@@ -5,7 +5,9 @@ reference measured in the same run on the same weights and inputs, so ratios are
 machines:
 
 - streaming step: the torch-free monitor (``Monitor.step``, one thread) vs the same network stepped
-  by torch eager (``RaptNet`` with T=1, one thread) — ratio = torch / monitor.
+  by torch eager (``RaptNet`` with T=1), by an onnxruntime session of the exported model (one
+  thread), and the weight-streaming floor: the same chain of matrix-vector products over the same
+  weights into preallocated buffers, timed alone.
 - offline scoring: ``Scorer.score_episodes`` (numpy, batched over episodes) vs torch's fused
   sequence forward in ``no_grad``.
 - training: window-steps per second of ``train_model``'s update (forward, backward, AdamW).
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # one thread, as on a robot's control computer
 
@@ -25,7 +28,7 @@ import torch  # noqa: E402
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
-from rapt.calibrate import GateConfig, fit_calibration  # noqa: E402
+from rapt.calibrate import Calibration, GateConfig, fit_calibration  # noqa: E402
 from rapt.checkpoint import Checkpoint  # noqa: E402
 from rapt.data.normalize import Normalizer  # noqa: E402
 from rapt.model import parameter_count, preset  # noqa: E402
@@ -57,8 +60,7 @@ def bench_stream(ckpt: Checkpoint, net: RaptNet, steps: int) -> dict[str, tuple[
     rng = np.random.default_rng(1)
     obs = rng.normal(size=(steps, D)).astype(np.float32)
     act = rng.normal(size=(steps, A)).astype(np.float32)
-    mon = Monitor(BatchMonitor(Scorer(ckpt), __import__("rapt.calibrate", fromlist=["Calibration"])
-                               .Calibration.from_dict(ckpt.calibration)))
+    mon = Monitor(BatchMonitor(Scorer(ckpt), Calibration.from_dict(ckpt.calibration)))
     out = np.empty(steps)
     for t in range(steps):
         t0 = time.perf_counter()
@@ -75,7 +77,44 @@ def bench_stream(ckpt: Checkpoint, net: RaptNet, steps: int) -> dict[str, tuple[
             gaussian_nll(x[t, :, :, :D], mu, lv)
             out[t] = time.perf_counter() - t0
     res["torch eager"] = _percentiles(out[100:])
+    res["onnxruntime session"] = _bench_ort(ckpt, obs, act, out)
+    res["weight-streaming floor"] = _bench_floor(mon._batch.scorer.net, out)
     return res
+
+
+def _bench_ort(ckpt: Checkpoint, obs: np.ndarray, act: np.ndarray, out: np.ndarray):
+    """The exported graph, one thread, stepped with the same inputs by the caller."""
+    import tempfile
+
+    import onnxruntime as ort
+
+    from rapt.export import export_onnx
+
+    path = export_onnx(ckpt, Path(tempfile.mkdtemp()) / "m.onnx")
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = opts.inter_op_num_threads = 1
+    sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    h = np.zeros((1, ckpt.model.embed_dim), np.float32)
+    for t in range(len(out)):
+        t0 = time.perf_counter()
+        _, _, h = sess.run(None, {"obs": obs[t : t + 1], "action": act[t : t + 1], "h_in": h})
+        out[t] = time.perf_counter() - t0
+    return _percentiles(out[100:])
+
+
+def _bench_floor(net, out: np.ndarray):
+    """Only the matrix-vector products of one step, over the same weights, into fixed buffers."""
+    mats = [net.inp[0]] + [m for blk in net.enc for m in (blk[2][0], blk[3][0])]
+    mats += [net.w_ih, net.w_hh, net.to_latent[0], net.from_latent[0]]
+    mats += [m for blk in net.dec for m in (blk[2][0], blk[3][0])] + [net.head[0]]
+    ins = [np.ones((1, m.shape[0]), np.float32) for m in mats]
+    outs = [np.empty((1, m.shape[1]), np.float32) for m in mats]
+    for t in range(len(out)):
+        t0 = time.perf_counter()
+        for x, m, o in zip(ins, mats, outs):
+            np.matmul(x, m, out=o)
+        out[t] = time.perf_counter() - t0
+    return _percentiles(out[100:])
 
 
 def bench_offline(ckpt: Checkpoint, net: RaptNet, episodes: int, length: int) -> dict[str, float]:
@@ -115,7 +154,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--steps", type=int, default=3000, help="streamed steps per row")
-    ap.add_argument("--updates", type=int, default=10, help="training updates to time")
+    ap.add_argument("--updates", type=int, default=5, help="training updates to time")
     args = ap.parse_args()
     ckpt, net = _checkpoint(args.preset)
     con = Console()
@@ -123,11 +162,11 @@ def main() -> None:
               f"D={D}, A={A}, forward dynamics; {os.cpu_count()} CPUs")
     stream = bench_stream(ckpt, net, args.steps)
     t = Table(title="streaming step latency (one thread)")
-    for c in ("runtime", "median ms", "p99 ms", "ratio (torch eager / this)"):
+    for c in ("runtime", "median ms", "p99 ms", "this / monitor", "this / floor"):
         t.add_column(c, justify="right")
-    ref = stream["torch eager"][0]
+    mon_med, floor = stream["monitor"][0], stream["weight-streaming floor"][0]
     for k, (med, p99) in stream.items():
-        t.add_row(k, f"{med:.3f}", f"{p99:.3f}", f"{ref / med:.2f}x")
+        t.add_row(k, f"{med:.3f}", f"{p99:.3f}", f"{med / mon_med:.2f}x", f"{med / floor:.2f}x")
     con.print(t)
     off = bench_offline(ckpt, net, episodes=32, length=500)
     t = Table(title="offline scoring throughput (32 episodes x 500 steps)")
