@@ -191,3 +191,25 @@ def test_persistence_and_latching_match_offline_and_hold_until_clear(dynamics_ck
     assert all(v.is_anomaly for v in held) and all(v.risk < 1.0 for v in held)
     mon.clear()
     assert not mon.step(nom.obs[60], nom.actions[60]).is_anomaly
+
+
+def test_torch_batch_monitor_matches_numpy_batch_monitor(dynamics_dir, dynamics_ckpt, test_set):
+    """Tensor input on the torch monitor gives the numpy monitor's risks and alarms, with resets."""
+    import torch
+
+    from rapt.monitor.torch_batch import TorchBatchMonitor
+
+    eps = [test_set[i] for i in (0, 41, 60, 75)]
+    ref = BatchMonitor.from_checkpoint(dynamics_dir, num_envs=4)
+    tm = TorchBatchMonitor(dynamics_ckpt, num_envs=4)
+    for t in range(150):
+        reset = np.array([t == 0, t in (0, 70), t == 0, t == 0])
+        obs = np.stack([e.obs[t] for e in eps])
+        if t == 30:
+            obs[2, 3] = np.nan
+        act = np.stack([e.actions[t] for e in eps])
+        a = ref.step(obs, act, reset=reset)
+        b = tm.step(torch.from_numpy(obs), torch.from_numpy(act), reset=torch.from_numpy(reset))
+        np.testing.assert_array_equal(a.is_anomaly, b.is_anomaly.numpy())
+        fin = np.isfinite(a.risk)
+        np.testing.assert_allclose(b.risk.numpy()[fin], a.risk[fin], rtol=1e-3, atol=1e-3)

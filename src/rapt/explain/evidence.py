@@ -138,7 +138,10 @@ def build_evidence(
         raise DataError(f"episode {index} of {episodes.source} never alarms (peak risk "
                         f"{float(np.max(det['risk'])):.2f} < 1); nothing to explain")
     step = det["step"]
-    sal = integrated_gradients(ckpt, ep.obs, ep.actions, step, cfg, dt=episodes.dt)
+    # The range gate can fire on the very first sample (a bad initial state); forward dynamics
+    # has no prediction there, so explain the first predicted step instead.
+    ig_step = max(step, 1) if ckpt.model.objective == "forward_dynamics" else step
+    sal = integrated_gradients(ckpt, ep.obs, ep.actions, ig_step, cfg, dt=episodes.dt)
     summary = sal.summary(cfg)
     onset = summary["onset_step"]
     d = len(ckpt.dim_names)
@@ -176,20 +179,17 @@ def build_evidence(
             ep.obs, ckpt.dim_names, dims, step, episodes.dt, out / "kinematics.png",
             ig_onset=onset).name
         if keyframe:
-            evidence["figures"]["keyframe_note"] = _keyframe(ep, out)
+            from rapt.explain.keyframe import render_keyframe
+
+            png, note = render_keyframe(ep, episodes.dim_names, step, out / "keyframe.png")
+            if png is not None:
+                evidence["figures"]["keyframe"] = png.name
+            evidence["figures"]["keyframe_note"] = note
         np.save(out / "attributions.npy", sal.attributions)
         evidence["config"] = asdict(cfg)
         with atomic_path(out / "evidence.json") as tmp:
             tmp.write_text(json.dumps(evidence, indent=2))
     return evidence
-
-
-def _keyframe(ep, out: Path) -> str:
-    """Rendering the robot needs its full state, which recorded episodes do not carry yet."""
-    if "base_state" not in ep.extras:
-        return "no keyframe: not a simulator episode"
-    return ("no keyframe: recorded episodes lack the full MuJoCo qpos; render with "
-            "'rapt sim play --seed <seed> --fault <fault>' instead")
 
 
 def load_evidence(path: str | os.PathLike) -> dict[str, Any]:

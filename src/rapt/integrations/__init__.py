@@ -1,0 +1,1 @@
+"""Integrations with environment and robot frameworks (optional dependencies)."""
