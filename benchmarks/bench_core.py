@@ -150,6 +150,37 @@ def bench_train(name: str, updates: int) -> float:
     return updates * x.shape[0] * x.shape[1] / (time.perf_counter() - t0)
 
 
+def bench_batched(ckpt: Checkpoint, sizes: tuple[int, ...], steps: int = 20) -> list[tuple]:
+    """Env-steps per second of the numpy and torch batch monitors, and the fraction of the
+    machine's measured matrix-multiply rate (2 FLOPs per weight per env-step) that achieves."""
+    from rapt.monitor.torch_batch import TorchBatchMonitor
+
+    torch.set_num_threads(1)  # like numpy here (OMP_NUM_THREADS=1): rates per core
+    a = np.random.default_rng(0).normal(size=(2048, 2048)).astype(np.float32)
+    t0 = time.perf_counter()
+    for _ in range(3):
+        a @ a
+    peak = 3 * 2 * 2048**3 / (time.perf_counter() - t0)
+    flops = 2 * parameter_count(ckpt.model)
+    cal = Calibration.from_dict(ckpt.calibration)
+    rows = []
+    for n in sizes:
+        obs = np.random.default_rng(1).normal(size=(n, D)).astype(np.float32)
+        act = np.random.default_rng(2).normal(size=(n, A)).astype(np.float32)
+        for name, mon, o, u in (
+            ("numpy", BatchMonitor(Scorer(ckpt), cal, n), obs, act),
+            ("torch", TorchBatchMonitor(ckpt, n), torch.from_numpy(obs), torch.from_numpy(act)),
+        ):
+            k = max(3, steps if n < 1000 else 5)
+            mon.step(o, u)
+            t0 = time.perf_counter()
+            for _ in range(k):
+                mon.step(o, u)
+            rate = n * k / (time.perf_counter() - t0)
+            rows.append((name, n, rate, rate * flops / peak))
+    return rows, peak
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="paper")
@@ -175,6 +206,14 @@ def main() -> None:
     t.add_column("ratio to torch", justify="right")
     for k, v in off.items():
         t.add_row(k, f"{v:,.0f}", f"{v / off['torch sequence']:.2f}x")
+    con.print(t)
+    rows, peak = bench_batched(ckpt, (1, 64, 4096))
+    t = Table(title=f"batched monitoring, one thread (measured matrix-multiply rate "
+                    f"{peak / 1e9:.1f} GFLOP/s)")
+    for c in ("monitor", "envs", "env-steps/s", "fraction of matmul rate"):
+        t.add_column(c, justify="right")
+    for name, n, rate, frac in rows:
+        t.add_row(name, str(n), f"{rate:,.0f}", f"{100 * frac:.1f}%")
     con.print(t)
     for name in dict.fromkeys([args.preset, "cpu"]):
         rate = bench_train(name, args.updates)
