@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
+import os
 
-from rapt.data.synthetic import generate_oscillators
-from rapt.explain import build_evidence
-from rapt.explain.keyframe import recorded_qpos, render_keyframe
+os.environ.setdefault("MUJOCO_GL", "osmesa")  # chosen when mujoco is first imported
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from rapt.data.synthetic import generate_oscillators  # noqa: E402
+from rapt.explain import build_evidence  # noqa: E402
+from rapt.explain.keyframe import recorded_qpos, render_keyframe  # noqa: E402
 
 
 def _sim_ready() -> bool:
@@ -34,6 +38,7 @@ def pushed():
 
 
 @needs_sim
+@pytest.mark.slow
 def test_rebuilt_qpos_puts_the_feet_on_the_floor(pushed):
     """Rebuilt poses stand on the floor; dropping the default-pose offset lifts them off it."""
     import mujoco
@@ -56,6 +61,7 @@ def test_rebuilt_qpos_puts_the_feet_on_the_floor(pushed):
 
 
 @needs_sim
+@pytest.mark.slow
 def test_keyframe_png_of_the_robot(pushed, tmp_path):
     """A PNG of the robot is written (skipped where no GL backend exists)."""
     ep = pushed[0]

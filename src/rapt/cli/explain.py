@@ -66,7 +66,8 @@ def register(app: typer.Typer) -> None:
 
             build_evidence(Checkpoint.load(checkpoint), Episodes.load(data), index, out)
         ev = load_evidence(out)
-        images = [out / ev["figures"][k] for k in ("heatmap", "kinematics") if k in ev["figures"]]
+        images = [out / ev["figures"][k] for k in ("heatmap", "kinematics", "keyframe")
+                  if k in ev["figures"]]
         prov = make_provider(provider, model, base_url, api_key_env, timeout, out_dir=out)
         result = run_diagnosis(ev, prov, load_taxonomy(taxonomy), images)
         (out / "diagnosis.json").write_text(json.dumps(result, indent=2))

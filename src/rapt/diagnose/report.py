@@ -47,6 +47,7 @@ error {sal['relative_completeness_error']:.2%}; body parts: {esc(json.dumps({k: 
 {_img(d / figs.get('heatmap', 'heatmap.png'))}
 <table><tr><th>dimension</th><th>body part</th><th>|attribution|</th><th>onset before detection (s)</th></tr>{tops}</table>
 <h2>Kinematics around the detection</h2>{_img(d / figs.get('kinematics', 'kinematics.png'))}
+<h2>Robot at the detection</h2>{_img(d / figs['keyframe']) if 'keyframe' in figs else ''}
 <p>{esc(str(figs.get('keyframe_note', '')))}</p>
 </body></html>"""
     out = Path(out)
