@@ -62,9 +62,8 @@ class Scorer:
         self.a_mean = None if a_mean is None else np.asarray(a_mean, np.float32)
         self.a_std = None if a_std is None else np.asarray(a_std, np.float32)
 
-    def predict(self, obs: np.ndarray, actions: np.ndarray | None, h: np.ndarray):
-        """Network step: normalised (mu, log_var) and the next state, from physical inputs."""
-        z = (obs - self.mean) / self.std
+    def predict(self, obs: np.ndarray, z: np.ndarray, actions: np.ndarray | None, h: np.ndarray):
+        """Network step: normalised (mu, log_var) and the next state. ``z`` is ``obs`` normalised."""
         if self.dynamics:
             z = np.concatenate([z, (actions - self.a_mean) / self.a_std], axis=1)
         return self.net.step(z.astype(np.float32), h)
@@ -96,7 +95,7 @@ class Scorer:
         keep their state. Returns scores (B, D) float32 and valid (B,) bool.
         """
         z = (obs - self.mean) / self.std
-        mu, lv, h = self.predict(obs, actions, state.h)
+        mu, lv, h = self.predict(obs, z, actions, state.h)
         if self.dynamics:
             valid = state.has_pred.copy()
             scores = gaussian_nll(z, state.pred_mu, state.pred_lv)
@@ -180,7 +179,7 @@ class OnnxScorer(Scorer):
         self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         self._two_log_std = 2 * np.log(self.std)
 
-    def predict(self, obs, actions, h):
+    def predict(self, obs, z, actions, h):  # the graph normalises inside: it takes raw obs
         feeds = {"obs": np.ascontiguousarray(obs, np.float32), "h_in": np.ascontiguousarray(h, np.float32)}
         if self.dynamics:
             feeds["action"] = np.ascontiguousarray(actions, np.float32)
