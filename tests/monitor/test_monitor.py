@@ -53,8 +53,6 @@ def test_verdict_risk_matches_offline_episode_risk(dynamics_dir, dynamics_ckpt, 
 def test_bad_input_is_flagged_and_monitor_keeps_working(recon_dir, test_set, bad, reason):
     """Bad input returns an anomaly with a data-quality reason; later steps score as before."""
     ep = test_set[0]
-    ref = Monitor.from_checkpoint(recon_dir)
-    ref_scores = [ref.step(ep.obs[t]).scores for t in range(20)]
     mon = Monitor.from_checkpoint(recon_dir)
     for t in range(10):
         mon.step(ep.obs[t])
@@ -62,13 +60,12 @@ def test_bad_input_is_flagged_and_monitor_keeps_working(recon_dir, test_set, bad
     assert v.is_anomaly and v.data_quality is not None and reason in v.data_quality
     assert v.gate == "data_quality"
     # the bad step did not touch the state: skipping it gives the reference's scores
-    ref2 = Monitor.from_checkpoint(recon_dir)
+    ref = Monitor.from_checkpoint(recon_dir)
     for t in range(20):
         if t != 10:
-            expected = ref2.step(ep.obs[t]).scores
+            expected = ref.step(ep.obs[t]).scores
             if t > 10:
                 np.testing.assert_allclose(mon.step(ep.obs[t]).scores, expected, rtol=1e-5, atol=1e-5)
-    assert len(ref_scores) == 20
 
 
 def test_dynamics_monitor_flags_missing_action(dynamics_dir, test_set):
