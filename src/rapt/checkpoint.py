@@ -4,6 +4,7 @@
       config.json           schema version, model and training config, dim/action names, dt
       weights.safetensors   network weights and normalisation statistics (float32)
       calibration.json      gate thresholds (absent until calibrated)
+      channels.json         channel roles, joints, body parts and declared envelope (optional)
       history.json          training curve
       manifest.json         SHA-256 of every file above, verified on load
 """
@@ -20,12 +21,15 @@ from typing import Any
 import numpy as np
 
 from rapt._atomic import atomic_path
+from rapt.channels import ChannelSchema
 from rapt.data.normalize import Normalizer
-from rapt.errors import CheckpointError
+from rapt.errors import CheckpointError, ConfigError
 from rapt.model.config import ModelConfig
 
 SCHEMA_VERSION = 1
-FILES = ("config.json", "weights.safetensors", "calibration.json", "history.json")
+FILES = (
+    "config.json", "weights.safetensors", "calibration.json", "history.json", "channels.json",
+)
 NORM_KEYS = ("norm.obs_mean", "norm.obs_std", "norm.act_mean", "norm.act_std")
 
 
@@ -41,6 +45,19 @@ class Checkpoint:
     calibration: dict[str, Any] | None = None
     history: list[dict[str, Any]] = field(default_factory=list)
     train_config: dict[str, Any] = field(default_factory=dict)
+    channels: ChannelSchema | None = None
+    """What each channel is (roles, joints, declared envelope); None when never declared."""
+
+    def channel_schema(self) -> ChannelSchema:
+        """The declared schema, or an all-``other`` one without limits when none was declared."""
+        if self.channels is not None:
+            return self.channels
+        return ChannelSchema.unknown(self.dim_names, source="undeclared")
+
+    def with_channels(self, channels: ChannelSchema | None) -> Checkpoint:
+        if channels is not None:
+            channels.check_names(self.dim_names, where="checkpoint")
+        return replace(self, channels=channels)
 
     def with_calibration(self, calibration: dict[str, Any]) -> Checkpoint:
         return replace(self, calibration=calibration)
@@ -69,6 +86,8 @@ class Checkpoint:
             (tmp / "history.json").write_text(json.dumps(self.history))
             if self.calibration is not None:
                 (tmp / "calibration.json").write_text(json.dumps(self.calibration, indent=2))
+            if self.channels is not None:
+                self.channels.save(tmp / "channels.json")
             files = {f: _sha256(tmp / f) for f in FILES if (tmp / f).exists()}
             manifest = {"schema_version": SCHEMA_VERSION, "files": files}
             (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2))
@@ -131,6 +150,15 @@ class Checkpoint:
         if "norm.obs_mean" not in norm:
             raise CheckpointError(f"{path / 'weights.safetensors'}: normalisation tensors missing")
         calib_file = path / "calibration.json"
+        channels = None
+        if (path / "channels.json").exists():
+            try:
+                channels = ChannelSchema.from_dict(
+                    _read_json(path / "channels.json"), where=str(path / "channels.json")
+                )
+                channels.check_names(list(config["dim_names"]), where="checkpoint")
+            except ConfigError as exc:
+                raise CheckpointError(f"{exc}; re-save the checkpoint with a matching schema") from exc
         return Checkpoint(
             model=model,
             weights=tensors,
@@ -144,6 +172,7 @@ class Checkpoint:
             calibration=_read_json(calib_file) if calib_file.exists() else None,
             history=_read_json(path / "history.json") if (path / "history.json").exists() else [],
             train_config=config.get("train", {}),
+            channels=channels,
         )
 
 

@@ -88,3 +88,56 @@ def monitor_obs(r: Reading, command: np.ndarray | None, last_action: np.ndarray)
         parts.append(command)
     parts += [r.q - DEFAULT_POSE, r.dq, last_action]
     return np.concatenate(parts).astype(np.float32)
+
+
+_COMMAND_RANGE = (-1.0, 1.0)
+"""The loco policies' ``command_ranges`` metadata: vx, vy and yaw rate all in [-1, 1]."""
+
+
+def _body_part(joint: str) -> str:
+    side = "left" if joint.startswith("left") else "right" if joint.startswith("right") else ""
+    if "waist" in joint:
+        return "torso"
+    limb = "leg" if any(k in joint for k in ("hip", "knee", "ankle")) else "arm"
+    return f"{side}_{limb}"
+
+
+def channel_schema(task: str, g1: G1 | None = None):
+    """The declared :class:`rapt.channels.ChannelSchema` of the monitor observation for ``task``.
+
+    Envelope: joint positions from the MJCF joint ranges (relative to the default pose, like the
+    observation), projected gravity within [-1, 1] (a unit vector), the command within the
+    policies' declared command ranges. Joint velocities, the gyro and the last action declare no
+    limit here (the MJCF has none), so calibration falls back to their observed range.
+    """
+    from rapt.channels import ChannelSchema, ChannelSpec
+    from rapt.sim.scene import build_g1
+
+    g1 = g1 or build_g1()
+    rng = np.asarray(g1.model.jnt_range)[[_joint_id(g1, j) for j in JOINTS]]
+    specs = [ChannelSpec(f"base_ang_vel_{a}", "gyro", axis=a, group="imu", unit="rad/s")
+             for a in AXES]  # fmt: skip
+    specs += [ChannelSpec(f"proj_grav_{a}", "gravity", axis=a, group="imu", lo=-1.0, hi=1.0)
+              for a in AXES]  # fmt: skip
+    if task == "velocity":
+        specs += [ChannelSpec(n, "command", axis=n.removeprefix("cmd_"), group="command",
+                              lo=_COMMAND_RANGE[0], hi=_COMMAND_RANGE[1],
+                              unit="rad/s" if n == "cmd_yaw" else "m/s")
+                  for n in COMMAND_NAMES]  # fmt: skip
+    for k, j in enumerate(JOINTS):
+        lo, hi = float(rng[k, 0] - DEFAULT_POSE[k]), float(rng[k, 1] - DEFAULT_POSE[k])
+        specs.append(ChannelSpec(f"q_{j}", "joint_pos", joint=j, group=_body_part(j),
+                                 lo=lo, hi=hi, unit="rad"))  # fmt: skip
+    specs += [ChannelSpec(f"dq_{j}", "joint_vel", joint=j, group=_body_part(j), unit="rad/s")
+              for j in JOINTS]  # fmt: skip
+    specs += [ChannelSpec(f"act_{j}", "last_action", joint=j, group=_body_part(j))
+              for j in JOINTS]  # fmt: skip
+    schema = ChannelSchema(tuple(specs), source=f"sim:g1:{task}")
+    schema.check_names(monitor_names(task), where=f"G1 {task} observation")
+    return schema
+
+
+def _joint_id(g1: G1, joint: str) -> int:
+    import mujoco
+
+    return mujoco.mj_name2id(g1.model, mujoco.mjtObj.mjOBJ_JOINT, f"{joint}_joint")
