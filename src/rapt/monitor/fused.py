@@ -588,6 +588,11 @@ class FusedStep:
         except TypeError:  # e.g. a non-native byte order
             return False
 
+    def prediction(self) -> tuple[np.ndarray, bool]:
+        """The prediction buffer for the next observation: (pred_mu (D,) normalised, a view that
+        the next step overwrites; whether it holds a prediction yet)."""
+        return self.state_arrays[1], bool(self.state_arrays[3][0])
+
     def step(self, obs, action):
         """One step on good input: :func:`fused_step`'s tuple, with ``scores`` and
         ``fired[:n_fired]`` updated; None: the checked path must take it (nothing was changed).

@@ -277,6 +277,27 @@ class Monitor:
         """Clear a latched alarm (with ``latch=True`` calibration) without resetting the state."""
         self._batch.clear()
 
+    def predict_next(self, out: np.ndarray | None = None) -> np.ndarray | None:
+        """The model's predicted mean of the next observation, (D,) float32 physical units.
+
+        None before the first prediction after a reset, and for reconstruction models (they
+        predict nothing ahead). ``out`` (D,) float32 receives it without allocating.
+        """
+        b = self._batch
+        if not b.scorer.dynamics:
+            return None
+        if self._fused is not None:
+            mu, has = self._fused.prediction()
+        else:
+            mu, has = b.state.pred_mu[0], bool(b.state.has_pred[0])
+        if not has:
+            return None
+        if out is None:
+            out = np.empty(mu.shape[0], np.float32)
+        np.multiply(mu, b.scorer.std, out=out)
+        out += b.scorer.mean
+        return out
+
     def step(self, obs, action=None, timestamp: float | None = None) -> Verdict:
         """Score one observation (D,) with the action (A,) taken after it (dynamics objective).
 
@@ -312,6 +333,7 @@ class Monitor:
             scores=v.scores[0],
             warmup=bool(v.warmup[0]),
             data_quality=v.reason[0],
+            prediction=self.predict_next(),
         )
 
     def _error_verdict(self, t: int, exc: Exception) -> Verdict:
@@ -341,4 +363,5 @@ class Monitor:
             names = self.dim_names
             triggered = tuple([names[i] for i in f.fired[:n_fired].tolist()])
         gates = {"local": local, "global": glob, "range": rng}
-        return Verdict(t, alarm, risk, gates, triggered, f.scores.copy(), warm, stale)
+        return Verdict(t, alarm, risk, gates, triggered, f.scores.copy(), warm, stale,
+                       self.predict_next())

@@ -29,6 +29,9 @@ class Verdict:
     """True while the model gates are masked after a reset."""
     data_quality: str | None = None
     """Why the input could not be scored (NaN, Inf, wrong length), else None."""
+    prediction: np.ndarray | None = None
+    """(D,) the model's predicted mean of the next observation, physical units (forward dynamics,
+    once a prediction exists; None for reconstruction models). See ``Monitor.predict_next``."""
 
     @property
     def gate(self) -> str | None:
