@@ -283,20 +283,39 @@ class Monitor:
         None before the first prediction after a reset, and for reconstruction models (they
         predict nothing ahead). ``out`` (D,) float32 receives it without allocating.
         """
+        mu = self._prediction(0)
+        if mu is None:
+            return None
+        s = self._batch.scorer
+        if out is None:
+            out = np.empty(mu.shape[0], np.float32)
+        np.multiply(mu, s.std, out=out)
+        out += s.mean
+        return out
+
+    def prediction_std(self, out: np.ndarray | None = None) -> np.ndarray | None:
+        """The model's predicted standard deviation of the next observation, (D,) physical units
+        (``exp(log_var / 2)`` times the normalisation scale); None where :meth:`predict_next` is."""
+        lv = self._prediction(1)
+        if lv is None:
+            return None
+        if out is None:
+            out = np.empty(lv.shape[0], np.float32)
+        np.multiply(lv, 0.5, out=out)
+        np.exp(out, out=out)
+        out *= self._batch.scorer.std
+        return out
+
+    def _prediction(self, which: int) -> np.ndarray | None:
+        """Normalised pred_mu (0) or pred_lv (1) of the next observation, None if there is none."""
         b = self._batch
         if not b.scorer.dynamics:
             return None
         if self._fused is not None:
-            mu, has = self._fused.prediction()
+            mu, lv, has = self._fused.prediction()
         else:
-            mu, has = b.state.pred_mu[0], bool(b.state.has_pred[0])
-        if not has:
-            return None
-        if out is None:
-            out = np.empty(mu.shape[0], np.float32)
-        np.multiply(mu, b.scorer.std, out=out)
-        out += b.scorer.mean
-        return out
+            mu, lv, has = b.state.pred_mu[0], b.state.pred_lv[0], bool(b.state.has_pred[0])
+        return (mu, lv)[which] if has else None
 
     def step(self, obs, action=None, timestamp: float | None = None) -> Verdict:
         """Score one observation (D,) with the action (A,) taken after it (dynamics objective).
