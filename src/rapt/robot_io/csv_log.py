@@ -57,6 +57,21 @@ def csv_mapping(
     return Mapping(observation=obs, action=act, max_gap_ms=max_gap_ms, source=str(path))
 
 
+def csv_header_names(path: str | os.PathLike) -> tuple[list[str], list[str] | None]:
+    """(observation names, action names or None) from a CSV deploy log's header row."""
+    p = Path(path)
+    if not p.is_file():
+        raise DataError(f"CSV log {p} not found")
+    with open(p, newline="") as f:
+        header = [h.strip() for h in next(csv.reader(f), [])]
+    cols = [h for h in header if h and h not in ("time", "time_ns")]
+    obs = [h for h in cols if not h.startswith(ACTION_PREFIX)]
+    act = [h[len(ACTION_PREFIX) :] for h in cols if h.startswith(ACTION_PREFIX)]
+    if not obs:
+        raise DataError(f"{p}: no observation columns in the header {header[:6]}; see docs/robot_io.md")
+    return obs, act or None
+
+
 def read_csv_streams(path: str | os.PathLike, mapping: Mapping) -> list[Stream]:
     """One stream per mapping source; each source's ``fields`` are column names."""
     p = Path(path)

@@ -1,8 +1,11 @@
 """Turn decoded messages into vectors along the mapping's field paths, and read log files.
 
 A path is dotted attributes with optional ``[:]`` (map over a sequence) or ``[i]`` (index):
-``imu_state.gyroscope``, ``motor_state[:].q``, ``data``, ``linear.x``. Works on the objects
-``mcap_ros2`` decodes and the dataclasses ``rosbags`` returns.
+``imu_state.gyroscope``, ``motor_state[:].q``, ``data``, ``linear.x``. A path that ends at a
+nested message gives its numeric components in declaration order (``Vector3`` x, y, z;
+``Quaternion`` x, y, z, w; ``Twist`` linear then angular), leaving out headers, strings and
+covariances. Works on the objects ``mcap_ros2`` decodes, the dataclasses ``rosbags`` returns,
+JSON objects and protobuf messages.
 """
 
 from __future__ import annotations
@@ -24,6 +27,9 @@ _TOKEN = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[(?::|\d+)\])*)")
 def _fields_of(obj: Any) -> list[str]:
     if isinstance(obj, dict):
         return list(obj)
+    desc = getattr(obj, "DESCRIPTOR", None)  # protobuf
+    if desc is not None and hasattr(desc, "fields"):
+        return [f.name for f in desc.fields]
     slots = getattr(obj, "__slots__", None) or getattr(obj, "__dataclass_fields__", None)
     if slots:
         return [s for s in slots if not str(s).startswith("_")]
@@ -36,8 +42,41 @@ def _get(obj: Any, name: str) -> Any:
     return getattr(obj, name)
 
 
-def resolve(msg: Any, path: str) -> np.ndarray:
-    """The values at ``path`` in ``msg`` as a flat float64 array."""
+def _skipped(name: str) -> bool:
+    return name == "header" or name.endswith("covariance")
+
+
+def _flatten(v: Any, out: list[float]) -> None:
+    """Append the numeric components of ``v`` (a number, array, sequence or nested message)."""
+    if isinstance(v, bool | int | float | np.number):
+        out.append(float(v))
+    elif isinstance(v, np.ndarray):
+        out.extend(v.astype(np.float64).reshape(-1).tolist())
+    elif isinstance(v, bytes | bytearray):
+        out.extend(float(b) for b in v)
+    elif isinstance(v, str):
+        raise TypeError(f"text value {v[:30]!r} is not a number; pick a numeric field")
+    elif isinstance(v, dict):
+        for k, x in v.items():
+            if not _skipped(str(k)) and not isinstance(x, str):
+                _flatten(x, out)
+    elif isinstance(v, list | tuple) or (hasattr(v, "__len__") and hasattr(v, "__getitem__")):
+        for x in v:
+            _flatten(x, out)
+    else:
+        names = _fields_of(v)
+        if not names:
+            raise TypeError(f"{type(v).__name__} value has no numeric components")
+        for n in names:
+            if _skipped(n):
+                continue
+            x = _get(v, n)
+            if not isinstance(x, str):
+                _flatten(x, out)
+
+
+def _walk(msg: Any, path: str) -> list[Any]:
+    """The objects at ``path`` (``[:]`` expands a sequence into several)."""
     values = [msg]
     for part in path.split("."):
         m = _TOKEN.fullmatch(part)
@@ -55,13 +94,24 @@ def resolve(msg: Any, path: str) -> np.ndarray:
                 values = [x for v in values for x in v]
             else:
                 values = [v[int(sub)] for v in values]
-    out = []
-    for v in values:
-        if isinstance(v, bytes | bytearray):
-            out.extend(v)
-        else:
-            out.extend(np.asarray(v, dtype=np.float64).reshape(-1).tolist())
+    return values
+
+
+def resolve(msg: Any, path: str) -> np.ndarray:
+    """The values at ``path`` in ``msg`` as a flat float64 array."""
+    out: list[float] = []
+    for v in _walk(msg, path):
+        _flatten(v, out)
     return np.asarray(out, dtype=np.float64)
+
+
+def _names_at(msg: Any, path: str) -> list[str]:
+    """The ``name`` list beside the field at ``path`` (a JointState's joint names)."""
+    head = path.rsplit(".", 1)[0] + ".name" if "." in path else "name"
+    try:
+        return [str(n) for v in _walk(msg, head) for n in (v if isinstance(v, list | tuple) else [v])]
+    except KeyError as exc:
+        raise KeyError(f"'joints:' selects by name but {head!r} is missing ({exc})") from None
 
 
 def gravity_from_quat(q: np.ndarray) -> np.ndarray:
@@ -74,11 +124,19 @@ def _stamp_ns(msg: Any, path: str) -> int:
     st = msg
     for part in path.split("."):
         st = _get(st, part)
-    sec = _get(st, "sec")
-    nsec = (
-        _get(st, "nanosec") if hasattr(st, "nanosec") or isinstance(st, dict) else _get(st, "nsec")
-    )
-    return int(sec) * 1_000_000_000 + int(nsec)
+    names = set(_fields_of(st))
+    for sec_key, nsec_key in (("sec", "nanosec"), ("sec", "nsec"), ("secs", "nsecs"), ("seconds", "nanos")):
+        if sec_key in names and nsec_key in names:
+            return int(_get(st, sec_key)) * 1_000_000_000 + int(_get(st, nsec_key))
+    raise KeyError(f"{path} is not a time stamp (fields {sorted(names)}); expected sec + nanosec")
+
+
+def has_header_stamp(msg: Any) -> bool:
+    """Whether ``msg`` has a non-zero ``header.stamp`` (an unset stamp is 0)."""
+    try:
+        return _stamp_ns(msg, "header.stamp") > 0
+    except (AttributeError, KeyError, TypeError):
+        return False
 
 
 @dataclass
@@ -88,13 +146,23 @@ class Stream:
     source: Source
     times: np.ndarray
     values: np.ndarray
+    clock: str = "log"
+    """Where the times came from: ``log`` (recorder time), ``header.stamp`` or another path."""
 
 
 def vector(src: Source, msg: Any, topic_type: str) -> np.ndarray:
     """The source's vector for one message; errors name the mapping entry and the field."""
     try:
         raw = np.concatenate([resolve(msg, f) for f in src.fields])
-    except (KeyError, IndexError, TypeError) as exc:
+        if src.joints is not None:
+            have = _names_at(msg, src.fields[0])
+            missing = [j for j in src.joints if j not in have]
+            if missing:
+                raise KeyError(f"joints {missing[:5]} not in the message's names {have[:8]}")
+            if len(have) != raw.size:
+                raise KeyError(f"{len(have)} names but {raw.size} values")
+            raw = raw[[have.index(j) for j in src.joints]]
+    except (KeyError, IndexError, TypeError, AttributeError) as exc:
         raise DataError(
             f"{src.where}: topic {src.topic} ({topic_type}) field {src.fields}: "
             f"{exc}; fix 'field:' in the mapping"
@@ -128,7 +196,7 @@ def iter_log(path: str | os.PathLike, topics: list[str]):
         from rapt.robot_io.mcap_reader import iter_mcap
 
         yield from iter_mcap(p, topics)
-    elif p.is_dir() or p.suffix == ".db3":
+    elif p.is_dir() or p.suffix in (".db3", ".bag"):
         from rapt.robot_io.rosbag_reader import iter_rosbag
 
         yield from iter_rosbag(p, topics)
@@ -137,7 +205,7 @@ def iter_log(path: str | os.PathLike, topics: list[str]):
     else:
         raise DataError(
             f"{p}: unknown log format {p.suffix!r}; give an .mcap file, a ROS 2 bag "
-            "directory (.db3 or .mcap storage) or a .csv deploy log"
+            "directory (.db3 or .mcap storage), a ROS 1 .bag or a .csv deploy log"
         )
 
 
@@ -149,12 +217,21 @@ def read_streams(path: str | os.PathLike, mapping: Mapping) -> list[Stream]:
         by_topic.setdefault(s.topic, []).append(i)
     times: list[list[int]] = [[] for _ in sources]
     vals: list[list[np.ndarray]] = [[] for _ in sources]
+    clocks: list[str | None] = [None] * len(sources)
     seen_topics: set[str] = set()
     for topic, type_name, t_ns, msg in iter_log(path, list(by_topic)):
         seen_topics.add(topic)
         for i in by_topic.get(topic, ()):
             s = sources[i]
-            times[i].append(_stamp_ns(msg, s.stamp) if s.stamp else t_ns)
+            if clocks[i] is None:  # decided on the first message, kept for the whole stream
+                clocks[i] = _clock_of(s, mapping.clock, msg)
+            try:
+                times[i].append(t_ns if clocks[i] == "log" else _stamp_ns(msg, clocks[i]))
+            except (AttributeError, KeyError, TypeError) as exc:
+                raise DataError(
+                    f"{s.where}: topic {s.topic} ({type_name}): stamp {clocks[i]!r}: {exc}; "
+                    "fix 'stamp:' in the mapping or use 'stamp: log'"
+                ) from None
             vals[i].append(vector(s, msg, type_name))
     missing = [t for t in by_topic if t not in seen_topics]
     if missing:
@@ -166,5 +243,11 @@ def read_streams(path: str | os.PathLike, mapping: Mapping) -> list[Stream]:
     for i, s in enumerate(sources):
         t = np.asarray(times[i], np.int64)
         order = np.argsort(t, kind="stable")
-        out.append(Stream(s, t[order], np.stack(vals[i])[order]))
+        out.append(Stream(s, t[order], np.stack(vals[i])[order], clocks[i] or "log"))
     return out
+
+
+def _clock_of(src: Source, clock: str, msg: Any) -> str:
+    if src.stamp is not None:
+        return src.stamp
+    return "header.stamp" if clock == "header" and has_header_stamp(msg) else "log"

@@ -23,10 +23,22 @@ A mapping is YAML (or the same structure as a dict)::
         topic: /policy/action
         field: data
 
-Each entry (a *source*) yields one vector per message; ``fields`` (a list of scalar paths) may
-replace ``field``. ``lag: 1`` uses the value of the previous monitor tick (0 at the start of a
-segment), e.g. the policy's "last action" in its own observation. ``stamp: header.stamp`` takes
-the time from the message instead of the log time.
+Each entry (a *source*) yields one vector per message; ``fields`` (a list of paths) may replace
+``field``. A path that ends at a nested message (``angular_velocity``, ``orientation``,
+``twist.twist``) gives its numeric components in declaration order, covariances and headers left
+out. ``lag: 1`` uses the value of the previous monitor tick (0 at the start of a segment), e.g.
+the policy's "last action" in its own observation.
+
+Clock: a message with ``header.stamp`` is placed at its stamp (``clock: header``, the default);
+``clock: log`` uses the recorder's log time for every source; a source's ``stamp:`` (a path, or
+``log``) overrides both.
+
+What a channel means, for the checkpoint's channel schema (:mod:`rapt.channels`): ``kind``
+(``joint_position``, ``joint_velocity``, ``joint_torque``/``effort``, ``gyro``, ``gravity``,
+``orientation``, ``linear_acc``, ``command``, ``last_action``, ``other``; inferred from standard
+field names and converters when omitted), ``group`` (body part for drift and saliency),
+``envelope`` (declared limits, ``[lo, hi]`` for every name or one pair per name) and ``unit``.
+A source's own ``joints:`` list selects ``sensor_msgs/JointState`` entries by joint name.
 """
 
 from __future__ import annotations
@@ -39,22 +51,67 @@ from typing import Any
 
 import numpy as np
 
+from rapt.channels import ChannelSchema, ChannelSpec
 from rapt.errors import ConfigError
 
 CONVERSIONS = ("none", "gravity_from_quat_wxyz", "gravity_from_quat_xyzw")
+CLOCKS = ("header", "log")
 _SOURCE_KEYS = {
     "names",
     "topic",
     "field",
     "fields",
     "index",
+    "joints",
     "scale",
     "offset",
     "convert",
     "lag",
     "stamp",
+    "kind",
+    "group",
+    "envelope",
+    "unit",
 }
-_TOP_KEYS = {"rate_hz", "max_gap_ms", "joints", "observation", "action", "min_segment_steps"}
+_TOP_KEYS = {
+    "rate_hz",
+    "max_gap_ms",
+    "joints",
+    "observation",
+    "action",
+    "min_segment_steps",
+    "clock",
+    "envelope",
+}
+KINDS: dict[str, str] = {
+    "joint_position": "joint_pos",
+    "joint_pos": "joint_pos",
+    "position": "joint_pos",
+    "joint_velocity": "joint_vel",
+    "joint_vel": "joint_vel",
+    "velocity": "joint_vel",
+    "joint_torque": "joint_torque",
+    "joint_effort": "joint_torque",
+    "torque": "joint_torque",
+    "effort": "joint_torque",
+    "gyro": "gyro",
+    "angular_velocity": "gyro",
+    "gravity": "gravity",
+    "orientation": "orientation",
+    "linear_acc": "linear_acc",
+    "linear_acceleration": "linear_acc",
+    "command": "command",
+    "last_action": "last_action",
+    "other": "other",
+}
+"""Mapping ``kind`` -> channel-schema role."""
+_FIELD_ROLES = {
+    "angular_velocity": "gyro",
+    "linear_acceleration": "linear_acc",
+    "orientation": "orientation",
+}
+_JOINT_FIELD_ROLES = {"position": "joint_pos", "velocity": "joint_vel", "effort": "joint_torque"}
+_AXIS_ROLES = {"gyro", "gravity", "orientation", "linear_acc"}
 _NAMED_OFFSETS: dict[str, Any] = {}
 """Named offset vectors (``g1_default_pose``), registered by :mod:`rapt.robot_io.unitree`."""
 
@@ -66,13 +123,24 @@ class Source:
     names: list[str]
     topic: str
     fields: list[str]
-    """One path (may contain ``[:]``) or several scalar paths."""
+    """One path (may contain ``[:]``) or several paths, concatenated."""
     index: list[int] | None = None
+    joints: list[str] | None = None
+    """Select these entries of a ``JointState``-like message by its ``name`` list."""
     scale: np.ndarray | float = 1.0
     offset: np.ndarray | float = 0.0
     convert: str = "none"
     lag: int = 0
     stamp: str | None = None
+    """A path to a time stamp in the message, ``log`` for the log time, None for the clock rule."""
+    role: str = "other"
+    """Channel-schema role of every name (from ``kind`` or inferred)."""
+    group: str | None = None
+    envelope: list[tuple[float | None, float | None]] | None = None
+    """Declared (lo, hi) per name, or None."""
+    unit: str | None = None
+    name_joints: list[str | None] | None = None
+    """The joint each name belongs to (from ``{joint}`` or ``joints:``)."""
     where: str = "mapping"
     """Where this source was defined (``file.yaml: observation[2]``), quoted in errors."""
 
@@ -88,6 +156,10 @@ class Mapping:
     """Default: two monitor periods."""
     min_segment_steps: int = 10
     """Shorter runs between gaps are dropped (and reported)."""
+    clock: str = "header"
+    """``header``: a message's ``header.stamp`` when it has one, else the log time; ``log``."""
+    envelope: dict[str, tuple[float | None, float | None]] = field(default_factory=dict)
+    """Top-level per-name limits; override the sources' ``envelope``."""
     source: str = "<mapping>"
 
     @property
@@ -101,6 +173,28 @@ class Mapping:
     @property
     def topics(self) -> list[str]:
         return sorted({s.topic for s in self.observation + self.action})
+
+    def channel_schema(self, order: list[str] | None = None) -> ChannelSchema:
+        """The observation channels' roles, joints, groups and envelope, in ``order``."""
+        specs = {}
+        for s in self.observation:
+            for i, n in enumerate(s.names):
+                lo, hi = s.envelope[i] if s.envelope else (None, None)
+                lo, hi = self.envelope.get(n, (lo, hi))
+                axis = n.rsplit("_", 1)[-1] if s.role in _AXIS_ROLES else None
+                specs[n] = ChannelSpec(
+                    n,
+                    role=s.role,
+                    joint=s.name_joints[i] if s.name_joints else None,
+                    axis=axis if axis in ("x", "y", "z", "w") else None,
+                    group=s.group,
+                    lo=lo,
+                    hi=hi,
+                    unit=s.unit,
+                )
+        return ChannelSchema(
+            tuple(specs[n] for n in (order or self.dim_names)), source=f"mapping {self.source}"
+        )
 
     def check_layout(self, dim_names: list[str], action_names: list[str] | None) -> None:
         """Raise ConfigError unless the mapping yields exactly these dimensions (any order)."""
@@ -119,21 +213,64 @@ class Mapping:
                 )
 
 
-def _expand(pattern: str | list, joints: list[str] | None, where: str) -> list[str]:
+def _expand(
+    pattern: str | list, joints: list[str] | None, where: str
+) -> tuple[list[str], list[str | None] | None]:
+    """The names a pattern expands to, and the joint of each (None without ``{joint}``)."""
     if isinstance(pattern, list):
-        return [str(p) for p in pattern]
+        return [str(p) for p in pattern], None
     if not isinstance(pattern, str):
         raise ConfigError(f"{where}.names={pattern!r}; give a list of names or a pattern string")
     if "{joint}" in pattern:
         if not joints:
             raise ConfigError(
                 f"{where}.names={pattern!r} uses {{joint}} but the mapping has no "
-                "'joints:' list; add 'joints: [name, ...]' at the top level"
+                "'joints:' list; add 'joints: [name, ...]' at the top level or in this entry"
             )
-        return [pattern.replace("{joint}", j) for j in joints]
+        return [pattern.replace("{joint}", j) for j in joints], list(joints)
     if "{axis}" in pattern:
-        return [pattern.replace("{axis}", a) for a in "xyz"]
-    return [pattern]
+        return [pattern.replace("{axis}", a) for a in "xyz"], None
+    return [pattern], None
+
+
+def _limits(value: Any, n: int, key: str, where: str) -> list[tuple[float | None, float | None]]:
+    """``[lo, hi]`` for all ``n`` names, or one pair (or null) per name."""
+
+    def pair(v: Any) -> tuple[float | None, float | None]:
+        if v is None:
+            return (None, None)
+        if (
+            isinstance(v, list | tuple)
+            and len(v) == 2
+            and all(x is None or isinstance(x, int | float) for x in v)
+        ):
+            lo, hi = (None if x is None else float(x) for x in v)
+            if lo is not None and hi is not None and not lo < hi:
+                raise ConfigError(f"{where}.{key}: lo={lo} is not below hi={hi}; swap them")
+            return (lo, hi)
+        raise ConfigError(
+            f"{where}.{key}={v!r}; write [lo, hi] (null for an open side), or one such pair per name"
+        )
+
+    if isinstance(value, list) and any(isinstance(v, list) for v in value):
+        if len(value) != n:
+            raise ConfigError(f"{where}.{key} has {len(value)} pairs for {n} names; give one per name")
+        return [pair(v) for v in value]
+    return [pair(value)] * n
+
+
+def _role(d: dict, fields: list[str], convert: str, joints: list[str] | None, where: str) -> str:
+    kind = d.get("kind")
+    if kind is not None:
+        if kind not in KINDS:
+            raise ConfigError(f"{where}.kind={kind!r}; choose one of {sorted(set(KINDS))}")
+        return KINDS[kind]
+    if convert.startswith("gravity"):
+        return "gravity"
+    last = re.sub(r"\[.*?\]", "", fields[0]).rsplit(".", 1)[-1] if len(fields) == 1 else ""
+    if joints is not None and last in _JOINT_FIELD_ROLES:
+        return _JOINT_FIELD_ROLES[last]
+    return _FIELD_ROLES.get(last, "other")
 
 
 def _index(value: Any, where: str) -> list[int] | None:
@@ -185,17 +322,32 @@ def _source(d: Any, joints: list[str] | None, where: str) -> Source:
             raise ConfigError(f"{where}: missing '{key}:'")
     if ("field" in d) == ("fields" in d):
         raise ConfigError(f"{where}: give exactly one of 'field:' (one path) or 'fields:' (a list)")
-    names = _expand(d["names"], joints, where)
+    own_joints = d.get("joints")
+    if own_joints is not None and not (
+        isinstance(own_joints, list) and own_joints and all(isinstance(j, str) for j in own_joints)
+    ):
+        raise ConfigError(f"{where}.joints={own_joints!r}; give a list of joint names")
+    if own_joints is not None and "index" in d:
+        raise ConfigError(f"{where}: give 'joints:' (select by name) or 'index:', not both")
+    names, name_joints = _expand(d["names"], own_joints or joints, where)
+    if own_joints is not None:
+        if len(names) != len(own_joints):
+            raise ConfigError(
+                f"{where}: joints lists {len(own_joints)} joints for {len(names)} names; "
+                "use names: prefix_{joint} or one name per joint"
+            )
+        name_joints = list(own_joints)
     fields = [d["field"]] if "field" in d else d["fields"]
     if not isinstance(fields, list) or not all(isinstance(f, str) and f for f in fields):
         raise ConfigError(
             f"{where}: 'fields' must be a list of paths such as linear.x; got {fields!r}"
         )
-    if "fields" in d and len(fields) != len(names):
-        raise ConfigError(
-            f"{where}: {len(fields)} fields for {len(names)} names; give one per name"
-        )
     convert = d.get("convert", "none")
+    if "fields" in d and convert == "none" and len(fields) != len(names):
+        raise ConfigError(
+            f"{where}: {len(fields)} fields for {len(names)} names; give one per name (a path "
+            "to a nested message such as angular_velocity counts its components: use 'field:')"
+        )
     if convert not in CONVERSIONS:
         raise ConfigError(f"{where}.convert={convert!r}; choose one of {list(CONVERSIONS)}")
     if convert != "none" and len(names) != 3:
@@ -206,18 +358,35 @@ def _source(d: Any, joints: list[str] | None, where: str) -> Source:
     index = _index(d.get("index"), where)
     if index is not None and len(index) != len(names):
         raise ConfigError(f"{where}: index selects {len(index)} elements for {len(names)} names")
+    stamp = d.get("stamp")
+    if stamp is not None and not (isinstance(stamp, str) and stamp):
+        raise ConfigError(f"{where}.stamp={stamp!r}; give a path such as header.stamp, or 'log'")
     return Source(
         names=names,
         topic=str(d["topic"]),
         fields=fields,
         index=index,
+        joints=list(own_joints) if own_joints is not None else None,
         scale=_vector(d.get("scale", 1.0), len(names), "scale", where),
         offset=_vector(d.get("offset", 0.0), len(names), "offset", where),
         convert=convert,
         lag=lag,
-        stamp=d.get("stamp"),
+        stamp=stamp,
+        role=_role(d, fields, convert, own_joints, where),
+        group=None if d.get("group") is None else str(d["group"]),
+        envelope=None if d.get("envelope") is None else _limits(d["envelope"], len(names), "envelope", where),
+        unit=None if d.get("unit") is None else str(d["unit"]),
+        name_joints=name_joints,
         where=where,
     )
+
+
+def _envelope_map(value: Any, source: str) -> dict[str, tuple[float | None, float | None]]:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ConfigError(f"{source}: 'envelope:' must map names to [lo, hi]; got {value!r}")
+    return {str(k): _limits(v, 1, f"envelope.{k}", source)[0] for k, v in value.items()}
 
 
 def mapping_from_dict(d: Any, source: str = "<mapping>") -> Mapping:
@@ -244,8 +413,18 @@ def mapping_from_dict(d: Any, source: str = "<mapping>") -> Mapping:
         rate_hz=None if d.get("rate_hz") is None else float(d["rate_hz"]),
         max_gap_ms=None if d.get("max_gap_ms") is None else float(d["max_gap_ms"]),
         min_segment_steps=int(d.get("min_segment_steps", 10)),
+        clock=d.get("clock", "header"),
+        envelope=_envelope_map(d.get("envelope"), source),
         source=source,
     )
+    if m.clock not in CLOCKS:
+        raise ConfigError(f"{source}: clock={m.clock!r}; choose one of {list(CLOCKS)}")
+    unknown_env = sorted(set(m.envelope) - set(m.dim_names))
+    if unknown_env:
+        raise ConfigError(
+            f"{source}: envelope names {unknown_env[:5]} that are not observation names; "
+            "fix the names under 'envelope:'"
+        )
     if m.rate_hz is not None and not m.rate_hz > 0:
         raise ConfigError(f"{source}: rate_hz={m.rate_hz}; must be > 0 (e.g. 50)")
     if m.max_gap_ms is not None and not m.max_gap_ms > 0:

@@ -1,4 +1,6 @@
-"""Read ROS 2 bags (sqlite3 ``.db3`` or ``.mcap`` storage) with ``rosbags``, without ROS.
+"""Read ROS 2 bags (sqlite3 ``.db3`` or ``.mcap`` storage) and ROS 1 ``.bag`` files with
+``rosbags``, without ROS. ROS 1 messages are converted in memory to the ROS 2 types (a ROS 1
+``Time`` becomes ``sec`` / ``nanosec``), so one mapping reads both.
 
 Types the bag does not describe itself are taken from the ROS 2 Humble set plus rapt's built-in
 definitions (``unitree_hg``, ``rapt_msgs``), see :mod:`rapt.robot_io.messages`.
@@ -30,13 +32,17 @@ def typestore():
 
 
 def iter_rosbag(path: str | os.PathLike, topics: list[str] | None = None):
-    """(topic, type name, log time ns, decoded message) from a bag directory or its .db3 file."""
-    require("rosbags", extra="robot", purpose="reading ROS 2 bags")
+    """(topic, type name, log time ns, decoded message) from a bag directory, its .db3 file or
+    a ROS 1 .bag file."""
+    require("rosbags", extra="robot", purpose="reading ROS bags")
     from rosbags.highlevel import AnyReader
 
     p = Path(path)
     bag = p.parent if p.suffix == ".db3" else p
-    if not (bag / "metadata.yaml").is_file():
+    if p.suffix == ".bag":
+        if not p.is_file():
+            raise DataError(f"ROS 1 bag {p} not found")
+    elif not (bag / "metadata.yaml").is_file():
         raise DataError(
             f"{bag}: not a ROS 2 bag directory (metadata.yaml missing); give the bag "
             "directory written by 'ros2 bag record'"
@@ -49,4 +55,5 @@ def iter_rosbag(path: str | os.PathLike, topics: list[str] | None = None):
     except DataError:
         raise
     except Exception as exc:  # rosbags raises its own error types per storage plugin
-        raise DataError(f"{bag}: cannot read ROS 2 bag ({type(exc).__name__}: {exc})") from exc
+        kind = "ROS 1 bag" if p.suffix == ".bag" else "ROS 2 bag"
+        raise DataError(f"{bag}: cannot read {kind} ({type(exc).__name__}: {exc})") from exc

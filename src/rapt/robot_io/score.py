@@ -39,8 +39,69 @@ class ScoredLog:
             **self.log.summary(),
             "alarm_events": self.n_alarms,
             "anomalous_steps": int(flags.sum()),
+            "anomalous_fraction": float(flags.mean()) if flags.size else 0.0,
             "max_risk": float(np.max(risks[np.isfinite(risks)], initial=0.0)),
         }
+
+
+def read_log(
+    log: str | os.PathLike,
+    mapping: str | os.PathLike | dict | Mapping | None,
+    dt: float | None = None,
+    order: tuple[list[str], list[str] | None] | None = None,
+    max_gap_ms: float | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
+) -> tuple[Resampled, Mapping]:
+    """Read and resample a log with ``mapping`` at period ``dt`` (default: the mapping's rate).
+
+    A CSV deploy log needs no mapping: its columns name the dimensions (``action.`` prefix for
+    actions), or ``order`` does.
+    """
+    p = Path(log)
+    if p.suffix == ".csv":
+        from rapt.robot_io.csv_log import csv_header_names, csv_mapping
+
+        if mapping is not None:
+            m = load_mapping(mapping)
+        else:
+            names, actions = order if order is not None else csv_header_names(p)
+            m = csv_mapping(names, actions, str(p), max_gap_ms)
+    else:
+        if mapping is None:
+            raise ConfigError(
+                f"{p}: a mapping is needed for MCAP / ROS bags; pass --mapping "
+                "FILE.yaml or --mapping g1 (the built-in Unitree G1 LowState mapping)"
+            )
+        m = load_mapping(mapping)
+    if order is not None:
+        m.check_layout(order[0], order[1])
+    if dt is None:
+        if m.rate_hz is None:
+            raise ConfigError(
+                f"{m.source}: no rate_hz; add 'rate_hz: 50' (the monitor rate) to the mapping"
+            )
+        dt = 1.0 / m.rate_hz
+    elif m.rate_hz is not None and abs(m.rate_hz * dt - 1.0) > 1e-6:
+        raise ConfigError(
+            f"{m.source}: rate_hz={m.rate_hz:g} but the checkpoint runs at "
+            f"{1 / dt:g} Hz; set rate_hz: {1 / dt:g} (the monitor must run "
+            "at the rate it was trained at)"
+        )
+    if max_gap_ms is not None:
+        from dataclasses import replace
+
+        m = replace(m, max_gap_ms=max_gap_ms)
+    if p.suffix == ".csv":
+        from rapt.robot_io.csv_log import read_csv_streams
+
+        streams = read_csv_streams(p, m)
+    else:
+        from rapt.robot_io.extract import read_streams
+
+        streams = read_streams(p, m)
+    res = resample(streams, m, dt, source=str(p), order=order, start_s=start_s, end_s=end_s)
+    return res, m
 
 
 def load_log(
@@ -48,48 +109,15 @@ def load_log(
     ckpt: Checkpoint,
     mapping: str | os.PathLike | dict | Mapping | None,
     max_gap_ms: float | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
 ) -> Resampled:
-    """Read an MCAP / ROS 2 bag / CSV log into episodes in the checkpoint's layout and rate."""
-    p = Path(log)
-    if p.suffix == ".csv":
-        from rapt.robot_io.csv_log import csv_mapping, read_csv_streams
-
-        m = (
-            load_mapping(mapping)
-            if mapping is not None
-            else csv_mapping(
-                ckpt.dim_names,
-                ckpt.action_names if _needs_actions(ckpt) else None,
-                str(p),
-                max_gap_ms,
-            )
-        )
-        streams = read_csv_streams(p, m)
-    else:
-        if mapping is None:
-            raise ConfigError(
-                f"{p}: a mapping is needed for MCAP / ROS 2 bags; pass --mapping "
-                "FILE.yaml or --mapping g1 (the built-in Unitree G1 LowState mapping)"
-            )
-        m = load_mapping(mapping)
-        from rapt.robot_io.extract import read_streams
-
-        streams = None
+    """Read an MCAP / ROS bag / CSV log into episodes in the checkpoint's layout and rate."""
     actions = ckpt.action_names if _needs_actions(ckpt) else None
-    m.check_layout(ckpt.dim_names, actions)
-    if m.rate_hz is not None and abs(m.rate_hz * ckpt.dt - 1.0) > 1e-6:
-        raise ConfigError(
-            f"{m.source}: rate_hz={m.rate_hz:g} but the checkpoint runs at "
-            f"{1 / ckpt.dt:g} Hz; set rate_hz: {1 / ckpt.dt:g} (the monitor must run "
-            "at the rate it was trained at)"
-        )
-    if max_gap_ms is not None:
-        from dataclasses import replace
-
-        m = replace(m, max_gap_ms=max_gap_ms)
-    if streams is None:
-        streams = read_streams(p, m)
-    return resample(streams, m, ckpt.dt, source=str(p), order=(ckpt.dim_names, actions))
+    res, _ = read_log(
+        log, mapping, ckpt.dt, (ckpt.dim_names, actions), max_gap_ms, start_s, end_s
+    )
+    return res
 
 
 def _needs_actions(ckpt: Checkpoint) -> bool:
@@ -116,17 +144,19 @@ def score_log(
     out: str | os.PathLike | None = None,
     warn_risk: float = 0.7,
     max_gap_ms: float | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
 ) -> ScoredLog:
     """Score ``log``; with ``out`` write the annotated MCAP (input channels + rapt topics)."""
     ckpt = Checkpoint.load(checkpoint)
-    res = load_log(log, ckpt, mapping, max_gap_ms)
+    res = load_log(log, ckpt, mapping, max_gap_ms, start_s, end_s)
     monitor = Monitor.from_checkpoint(checkpoint)
     scored = ScoredLog(res, stream_verdicts(monitor, res))
     if out is not None:
         from rapt.robot_io.resample import NS
         from rapt.robot_io.writer import write_annotated
 
-        gap_ns = [res.t0_ns + int(round(g.start_s * NS)) for g in res.gaps]
+        gap_ns = [res.start_ns + int(round(g.start_s * NS)) for g in res.gaps]
         write_annotated(
             out,
             scored.verdicts,
