@@ -43,8 +43,16 @@ def _gate_config(mode: Mode, target_far: float, k_local: float, k_global: float,
 @app.command()
 @friendly
 def train(
-    data: Path = typer.Argument(..., help="Nominal episodes (.npz, .h5, .parquet or CSV directory)."),
+    data: list[Path] = typer.Argument(..., help="Nominal episodes (.npz, .h5, .parquet or CSV "
+                                      "directory), or robot logs (MCAP, ROS 1 .bag, ROS 2 bag, CSV "
+                                      "deploy log) with --mapping."),
     out: Path = typer.Option(..., "--out", "-o", help="Checkpoint directory to write."),
+    mapping: str | None = typer.Option(None, "--mapping", "-m", help="Robot logs: mapping YAML "
+                                       "(topics and fields to named channels), or 'g1'."),
+    chunk_s: float | None = typer.Option(None, help="Robot logs: cut continuous segments into "
+                                         "episodes of this many seconds (default 10)."),
+    start: float | None = typer.Option(None, help="Robot logs: seconds from the log start."),
+    end: float | None = typer.Option(None, help="Robot logs: seconds from the log start."),
     preset: str = typer.Option("cpu", help="Network size: paper, cpu or tiny."),
     objective: Objective = typer.Option(Objective.reconstruction, help="What the model predicts."),
     max_updates: int = typer.Option(2000, help="Upper bound on optimiser updates."),
@@ -58,13 +66,15 @@ def train(
 ) -> None:
     """Train a monitor on nominal episodes; splits train / validation / calibration by episode."""
     from rapt.calibrate.apply import calibrate_checkpoint
-    from rapt.data import Episodes, split_episodes
+    from rapt.data import split_episodes
     from rapt.model import parameter_count
     from rapt.model import preset as make_preset
     from rapt.train.config import TrainConfig
     from rapt.train.trainer import train_model
 
-    eps = Episodes.load(data).nominal()
+    from rapt.cli.robot import episodes_for_training
+
+    eps, schema = episodes_for_training(data, mapping, chunk_s, start, end)
     cfg = TrainConfig(max_updates=max_updates, batch_size=batch_size, window=window, lr=lr, seed=seed,
                       device=device)
     split = split_episodes(eps, (1 - cfg.val_fraction - cfg.calib_fraction, cfg.val_fraction,
@@ -73,7 +83,13 @@ def train(
     console.print(f"{len(eps)} nominal episodes ({eps.n_steps} steps): train {len(split.train)}, "
                   f"val {len(split.val)}, calib {len(split.calib)}; preset {preset} "
                   f"({parameter_count(model):,} parameters), objective {objective.value}")
+    if schema is not None:
+        from rapt.robot_io.train_logs import describe_split
+
+        console.print(f"split: {describe_split(split)}")
     ckpt = train_model(split.train, split.val, model, cfg, out_dir=out, resume=resume)
+    if schema is not None:
+        ckpt = ckpt.with_channels(schema)
     if calibrate:
         ckpt, cal = calibrate_checkpoint(ckpt, split.calib)
     ckpt.save(out)
@@ -101,21 +117,26 @@ def calibrate_cmd(
                                    "bag or CSV deploy log): report false alarms per hour."),
     mapping: str | None = typer.Option(None, "--mapping", "-m", help="With --from-logs: mapping "
                                        "YAML, or 'g1' for the built-in Unitree G1 LowState mapping."),
+    start: float | None = typer.Option(None, help="With --from-logs: seconds from the log start."),
+    end: float | None = typer.Option(None, help="With --from-logs: seconds from the log start."),
 ) -> None:
     """Refit the gate thresholds on nominal data without retraining."""
+    cfg = _gate_config(mode, target_far, k_local, k_global, use_range, warmup, persistence, latch)
     if from_logs:
-        from rapt.cli.robot import calibrate_logs
+        from rapt.cli.robot import run_calibrate_logs
 
-        return calibrate_logs(checkpoint, [nominal], mapping, target_per_hour=1.0, confidence=0.95,
-                              chunk_s=10.0, k_local=k_local, k_global=k_global, max_gap_ms=None,
-                              out=out, json_out=None)
+        return run_calibrate_logs(checkpoint, [nominal], mapping, cfg, out=out, start=start, end=end)
+    if mapping is not None or start is not None or end is not None:
+        from rapt.errors import ConfigError
+
+        raise ConfigError("--mapping, --start and --end read robot logs; add --from-logs (NOMINAL "
+                          "is then an MCAP / bag / CSV log) or leave them out for episode files")
     from rapt.calibrate.apply import calibrate_checkpoint
     from rapt.checkpoint import Checkpoint
     from rapt.data import Episodes
 
     ckpt = Checkpoint.load(checkpoint)
     eps = Episodes.load(nominal)
-    cfg = _gate_config(mode, target_far, k_local, k_global, use_range, warmup, persistence, latch)
     ckpt, cal = calibrate_checkpoint(ckpt, eps, cfg)
     ckpt.save(out or checkpoint)
     rep = cal.report

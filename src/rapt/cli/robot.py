@@ -1,5 +1,7 @@
 """Robot log commands: score, calibrate-logs, drift, monitor --replay, export-mcap, robot-mapping.
 
+``rapt train LOG... --mapping M`` and ``rapt calibrate --from-logs`` use the helpers here.
+
 Registered on the top-level app by :func:`register`; every command imports its stack lazily, so
 ``rapt --help`` works without the robot extra.
 """
@@ -24,9 +26,39 @@ def _write_json(path: Path, obj) -> None:
         tmp.write_text(dump_json(obj))
 
 
+START_HELP = "Seconds from the log start (the first message on any mapped topic)."
+MAX_GAPS_SHOWN = 10
+
+
+def print_log_report(res, console=console) -> None:
+    """The clock, the gaps (the first few and how many more) and per-source resampling."""
+    clocks = sorted(set(res.clocks.values()))
+    other = "'clock: header' (the sensors' stamps)" if clocks == ["log"] else "'clock: log'"
+    console.print(
+        f"clock: {', '.join(f'{t} {c}' for t, c in res.clocks.items())}; "
+        f"{len(res.gaps)} gap(s) on this clock (try {other} in the mapping to compare)"
+    )
+    for g in res.gaps[:MAX_GAPS_SHOWN]:
+        console.print(f"  gap {g.start_s:.2f}-{g.end_s:.2f} s: {', '.join(g.sources)} silent")
+    if len(res.gaps) > MAX_GAPS_SHOWN:
+        console.print(f"  ... and {len(res.gaps) - MAX_GAPS_SHOWN} more gap(s) (all in --json)")
+    if res.unscored_tail_s > 0.5 and res.ended_first:
+        console.print(
+            f"  last {res.unscored_tail_s:.2f} s not scored: {res.ended_first} ended first "
+            "(end of log, not a gap)"
+        )
+    for where, u in res.sources.items():
+        if u["duplicated_fraction"] > 0.01 or u["dropped_fraction"] > 0.01:
+            console.print(
+                f"  {u['topic']} at {u['rate_hz']:.1f} Hz: {u['duplicated_fraction']:.1%} of "
+                f"ticks repeat a message, {u['dropped_fraction']:.1%} of messages unused "
+                f"({where.rsplit(': ', 1)[-1]})"
+            )
+
+
 def score(
     checkpoint: Path = typer.Argument(..., help="Calibrated checkpoint directory."),
-    log: Path = typer.Argument(..., help="MCAP file, ROS 2 bag directory (.db3/.mcap) or CSV log."),
+    log: Path = typer.Argument(..., help="MCAP, ROS 2 bag (.db3/dir), ROS 1 .bag or CSV log."),
     mapping: str | None = typer.Option(None, "--mapping", "-m", help=MAPPING_HELP),
     out: Path | None = typer.Option(None, "--out", "-o", help="Annotated MCAP to write."),
     json_out: Path | None = typer.Option(None, "--json", help="Write the summary as JSON here."),
@@ -34,20 +66,25 @@ def score(
         None, help="Silence that counts as a gap (default: 2 periods)."
     ),
     warn_risk: float = typer.Option(0.7, help="Risk from which /rapt/status says WARN."),
+    start: float | None = typer.Option(None, help=START_HELP),
+    end: float | None = typer.Option(None, help=START_HELP),
 ) -> None:
     """Score a robot log; write its verdicts back into MCAP (risk, gates, scores, DiagnosticStatus)."""
     from rapt.robot_io.score import score_log
 
-    s = score_log(checkpoint, log, mapping, out=out, warn_risk=warn_risk, max_gap_ms=max_gap_ms)
+    s = score_log(
+        checkpoint, log, mapping, out=out, warn_risk=warn_risk, max_gap_ms=max_gap_ms,
+        start_s=start, end_s=end,
+    )  # fmt: skip
     summ = s.summary()
     console.print(
         f"{log}: {summ['segments']} segment(s), {summ['scored_seconds']:.1f} s scored of "
-        f"{summ['span_seconds']:.1f} s, {summ['gaps']} gap(s) ({summ['gap_seconds']:.2f} s); "
-        f"{summ['alarm_events']} alarm event(s), {summ['anomalous_steps']} anomalous steps, "
+        f"{summ['span_seconds']:.1f} s from {summ['first_tick_s']:.2f} s, {summ['gaps']} gap(s) "
+        f"({summ['gap_seconds']:.2f} s); {summ['alarm_events']} alarm event(s), "
+        f"{summ['anomalous_steps']} anomalous steps ({summ['anomalous_fraction']:.1%}), "
         f"max risk {summ['max_risk']:.2f}"
     )
-    for g in s.log.gaps[:5]:
-        console.print(f"  gap {g.start_s:.2f}-{g.end_s:.2f} s: {', '.join(g.sources)} silent")
+    print_log_report(s.log)
     if out:
         console.print(
             f"annotated MCAP written to {out} (/rapt/verdict, /rapt/status, /diagnostics)"
@@ -56,32 +93,75 @@ def score(
         _write_json(json_out, summ)
 
 
-def calibrate_logs(
-    checkpoint: Path = typer.Argument(..., help="Checkpoint directory (its gates are refitted)."),
-    logs: list[Path] = typer.Argument(..., help="Verified nominal robot logs."),
-    mapping: str | None = typer.Option(None, "--mapping", "-m", help=MAPPING_HELP),
-    target_per_hour: float = typer.Option(1.0, help="False alarms per hour you need to show."),
-    confidence: float = typer.Option(0.95, help="Confidence of the upper bound."),
-    chunk_s: float = typer.Option(10.0, help="Piece length for the cross-validated alarm count."),
-    k_local: float = typer.Option(5.0, help="Per-dimension margin in sigmas."),
-    k_global: float = typer.Option(3.0, help="Global margin in sigmas."),
-    max_gap_ms: float | None = typer.Option(None, help="Silence that counts as a gap."),
-    out: Path | None = typer.Option(None, help="Write to another directory (default: in place)."),
-    json_out: Path | None = typer.Option(None, "--json", help="Write the report as JSON here."),
-) -> None:
-    """Refit the gates on nominal real logs; report false alarms per hour with a confidence bound."""
+def _persistence(text: str) -> tuple[int, int]:
+    from rapt.errors import ConfigError
+
+    try:
+        k, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise ConfigError(f"--persistence {text!r}; write K/N, e.g. 3/5 (1/1 is off)") from None
+    return k, n
+
+
+def recalibration_config(ckpt, **given):
+    """The checkpoint's gate configuration with only the options the user gave replaced.
+
+    Options left at None keep the existing calibration's value (defaults without one), so a
+    recalibration never resets a setting chosen earlier; fields GateConfig gains later pass
+    through untouched.
+    """
+    from dataclasses import fields, replace
+
     from rapt.calibrate import GateConfig
+    from rapt.calibrate.gates import Calibration
+    from rapt.errors import ConfigError
+
+    base = Calibration.from_dict(ckpt.calibration).config if ckpt.calibration else GateConfig()
+    if given.get("persistence") is not None:
+        given["persistence_k"], given["persistence_n"] = _persistence(given["persistence"])
+    given.pop("persistence", None)
+    known = {f.name for f in fields(GateConfig)}
+    changes = {k: v for k, v in given.items() if v is not None}
+    unknown = sorted(set(changes) - known)
+    if unknown:  # an option this GateConfig cannot take would be dropped silently
+        raise ConfigError(f"gate option(s) {unknown} are not gate settings here; known: {sorted(known)}")
+    return replace(base, **changes), sorted(changes)
+
+
+def run_calibrate_logs(
+    checkpoint: Path,
+    logs: list[Path],
+    mapping: str | None,
+    cfg,
+    target_per_hour: float | None = None,
+    confidence: float = 0.95,
+    chunk_s: float = 10.0,
+    max_gap_ms: float | None = None,
+    out: Path | None = None,
+    json_out: Path | None = None,
+    start: float | None = None,
+    end: float | None = None,
+    kept: str | None = None,
+) -> dict:
+    """Refit ``checkpoint``'s gates with ``cfg`` on nominal logs; print and return the report."""
     from rapt.checkpoint import Checkpoint
     from rapt.robot_io.calibrate_logs import calibrate_from_logs, load_logs
 
     ckpt = Checkpoint.load(checkpoint)
-    eps = load_logs(logs, ckpt, mapping, max_gap_ms)
-    cfg = GateConfig(k_local=k_local, k_global=k_global)
+    eps = load_logs(logs, ckpt, mapping, max_gap_ms, start, end)
+    if target_per_hour is None:
+        target_per_hour = getattr(cfg, "target_per_hour", None) or 1.0
     ckpt, rep = calibrate_from_logs(ckpt, eps, cfg, target_per_hour, confidence, chunk_s)
     ckpt.save(out or checkpoint)
     console.print(
         f"calibrated on {rep['minutes']:.1f} min of nominal logs ({rep['segments']} segments) "
         f"-> {out or checkpoint}"
+    )
+    console.print(
+        f"gates: mode {cfg.mode}, k_local {cfg.k_local:g}, k_global {cfg.k_global:g}, range "
+        f"{'on' if cfg.use_range else 'off'}, warmup {cfg.warmup_steps}, persistence "
+        f"{cfg.persistence_k}/{cfg.persistence_n}, latch {'on' if cfg.latch else 'off'}"
+        + (f" ({kept})" if kept else "")
     )
     console.print(
         f"false alarms per hour (cross-validated): {rep['false_alarms_per_hour']:.2f} "
@@ -92,16 +172,60 @@ def calibrate_logs(
         console.print(f"[yellow]warning:[/] {rep['warning']}")
     if json_out:
         _write_json(json_out, rep)
+    return rep
+
+
+def calibrate_logs(
+    checkpoint: Path = typer.Argument(..., help="Checkpoint directory (its gates are refitted)."),
+    logs: list[Path] = typer.Argument(..., help="Verified nominal robot logs."),
+    mapping: str | None = typer.Option(None, "--mapping", "-m", help=MAPPING_HELP),
+    target_per_hour: float = typer.Option(1.0, help="False alarms per hour you need to show."),
+    confidence: float = typer.Option(0.95, help="Confidence of the upper bound."),
+    chunk_s: float = typer.Option(10.0, help="Piece length for the cross-validated alarm count."),
+    mode: str | None = typer.Option(None, help="Gate mode (default: keep the checkpoint's)."),
+    target_far: float | None = typer.Option(None, help="Episode false-alarm rate (target_far)."),
+    k_local: float | None = typer.Option(None, help="Per-dimension margin in sigmas."),
+    k_global: float | None = typer.Option(None, help="Global margin in sigmas."),
+    use_range: bool | None = typer.Option(
+        None, "--range/--no-range", help="Range gate on or off (default: keep)."
+    ),
+    warmup: int | None = typer.Option(None, help="Steps after reset with the model gates masked."),
+    persistence: str | None = typer.Option(None, help="K/N persistence rule, e.g. 3/5."),
+    latch: bool | None = typer.Option(None, "--latch/--no-latch", help="Latch alarms."),
+    max_gap_ms: float | None = typer.Option(None, help="Silence that counts as a gap."),
+    out: Path | None = typer.Option(None, help="Write to another directory (default: in place)."),
+    json_out: Path | None = typer.Option(None, "--json", help="Write the report as JSON here."),
+    start: float | None = typer.Option(None, help=START_HELP),
+    end: float | None = typer.Option(None, help=START_HELP),
+) -> None:
+    """Refit the gates on nominal real logs; report false alarms per hour with a confidence bound.
+
+    Every gate setting not given here keeps the value of the checkpoint's existing calibration.
+    """
+    from rapt.checkpoint import Checkpoint
+
+    cfg, changed = recalibration_config(
+        Checkpoint.load(checkpoint), mode=mode, target_far=target_far, k_local=k_local,
+        k_global=k_global, use_range=use_range, warmup_steps=warmup, persistence=persistence,
+        latch=latch,
+    )  # fmt: skip
+    kept = "set here: " + ", ".join(changed) + "; the rest kept" if changed else "kept"
+    run_calibrate_logs(
+        checkpoint, logs, mapping, cfg, target_per_hour, confidence, chunk_s, max_gap_ms, out,
+        json_out, start, end, kept=kept,
+    )  # fmt: skip
 
 
 def drift(
     checkpoint: Path = typer.Argument(..., help="Calibrated checkpoint directory."),
-    log: Path = typer.Argument(..., help="Robot log (MCAP, ROS 2 bag, CSV)."),
+    log: Path = typer.Argument(..., help="Robot log (MCAP, ROS 1/2 bag, CSV)."),
     mapping: str | None = typer.Option(None, "--mapping", "-m", help=MAPPING_HELP),
     window_s: float = typer.Option(10.0, help="Window length in seconds."),
     out: Path = typer.Option(
         Path("drift"), "--out", "-o", help="Directory for drift.json / drift.png."
     ),
+    start: float | None = typer.Option(None, help=START_HELP),
+    end: float | None = typer.Option(None, help=START_HELP),
 ) -> None:
     """Sim-to-real drift per body part over time, relative to the calibration (JSON + figure)."""
     from rapt.checkpoint import Checkpoint
@@ -109,13 +233,24 @@ def drift(
     from rapt.robot_io.score import load_log
 
     ckpt = Checkpoint.load(checkpoint)
-    rep = drift_report(ckpt, load_log(log, ckpt, mapping), window_s)
+    rep = drift_report(ckpt, load_log(log, ckpt, mapping, start_s=start, end_s=end), window_s)
+    console.print(
+        f"{rep['scored_steps']} steps: {rep['anomalous_fraction']:.1%} anomalous (all gates), "
+        f"{rep['out_of_range_fraction']:.1%} outside the range gate"
+    )
     for g, v in rep["groups"].items():
+        trend = "n/a" if v["trend_per_hour"] is None else f"{v['trend_per_hour']:+.2f}/h"
         console.print(
-            f"{g:8s} mean {v['mean_relative']:+.3f}  last {v['last_relative']:+.3f}  "
-            f"trend {v['trend_per_hour']:+.2f}/h{'  [yellow]drifting[/]' if v['drifting'] else ''}"
+            f"{g:14s} mean {v['mean_relative']:+.3f}  last {v['last_relative']:+.3f}  "
+            f"out of range {v['out_of_range']:.1%}  trend {trend}"
+            f"{'  [yellow]drifting[/]' if v['drifting'] else ''}"
         )
-    console.print(f"written: {', '.join(str(p) for p in write_drift(rep, out))}")
+    if rep.get("trend_note"):
+        console.print(rep["trend_note"])
+    console.print(
+        f"drifting: {', '.join(rep['drifting_groups']) or 'nothing'}; written: "
+        f"{', '.join(str(p) for p in write_drift(rep, out))}"
+    )
 
 
 def monitor(
@@ -128,38 +263,87 @@ def monitor(
     save_rrd: Path | None = typer.Option(
         None, help="With --rerun: write an .rrd file instead of spawning."
     ),
+    start: float | None = typer.Option(None, help=START_HELP),
+    end: float | None = typer.Option(None, help=START_HELP),
+    max_events: int = typer.Option(20, help="Print at most this many alarm events."),
 ) -> None:
-    """Replay a log step by step through the streaming monitor, optionally live in rerun."""
+    """Replay a log step by step through the streaming monitor, optionally live in rerun.
+
+    Times are seconds from the log start (the same as --start/--end and the gap report) with the
+    log's own clock time in brackets.
+    """
     from rapt.checkpoint import Checkpoint
     from rapt.monitor.monitor import Monitor
     from rapt.robot_io.score import load_log
 
     ckpt = Checkpoint.load(checkpoint)
-    res = load_log(replay, ckpt, mapping)
+    res = load_log(replay, ckpt, mapping, start_s=start, end_s=end)
     mon = Monitor.from_checkpoint(checkpoint)
     view = None
     if rerun:
         from rapt.robot_io.rerun_view import RerunView
 
         view = RerunView(ckpt.dim_names, save=save_rrd)
-    eps, alarms = res.episodes, 0
+    eps, alarms, anomalous = res.episodes, 0, 0
     for i, obs in enumerate(eps.obs):
         mon.reset()
         prev = False
         for t in range(obs.shape[0]):
             v = mon.step(obs[t], None if eps.actions is None else eps.actions[i][t])
+            tick = int(res.tick_ns[i][t])
             if view is not None:
-                view.log(v, int(res.tick_ns[i][t]))
+                view.log(v, tick)
+            anomalous += bool(v.is_anomaly)
             if v.is_anomaly and not prev:
                 alarms += 1
-                console.print(
-                    f"segment {i} t={t * eps.dt:.2f} s: alarm, risk {v.risk:.2f} ({v.gate}) "
-                    f"{', '.join(v.triggered[:5])}"
-                )
+                if alarms <= max_events:
+                    console.print(
+                        f"t={res.seconds(tick):.2f} s (log clock {tick / 1e9:.3f}): alarm, risk "
+                        f"{v.risk:.2f} ({v.gate}) {', '.join(v.triggered[:5])}"
+                    )
             prev = v.is_anomaly
-    console.print(f"{alarms} alarm event(s) in {eps.n_steps * eps.dt:.1f} s")
+    if alarms > max_events:
+        console.print(f"... and {alarms - max_events} more alarm event(s)")
+    n = eps.n_steps
+    console.print(
+        f"{alarms} alarm event(s), {anomalous} of {n} steps anomalous ({anomalous / max(n, 1):.1%}) "
+        f"in {n * eps.dt:.1f} s scored ({len(eps)} segment(s), from "
+        f"{res.seconds(res.t0_ns):.2f} s)"
+    )
     if view is not None:
         view.close()
+
+
+def episodes_for_training(data: list[Path], mapping, chunk_s, start, end):
+    """Nominal episodes for 'rapt train', and the channel schema when they come from logs."""
+    from rapt.data import Episodes
+    from rapt.errors import ConfigError
+    from rapt.robot_io.train_logs import episodes_from_logs, is_log
+
+    logs = [d for d in data if is_log(d)]
+    if logs or mapping is not None:
+        if len(logs) != len(data):
+            others = [str(d) for d in data if not is_log(d)]
+            raise ConfigError(
+                f"{others[:3]} are not robot logs (.mcap, .bag, .db3 / bag directory, .csv); "
+                "train on logs or on one episode file, not both"
+            )
+        got = episodes_from_logs(logs, mapping, 10.0 if chunk_s is None else chunk_s, start, end)
+        for r in got.logs:
+            console.print(
+                f"{r.episodes.source}: {r.episodes.n_steps * r.episodes.dt:.1f} s in "
+                f"{len(r.episodes)} segment(s) from {r.seconds(r.t0_ns):.2f} s"
+            )
+            print_log_report(r)
+        schema = got.mapping.channel_schema(got.episodes.dim_names)
+        return got.episodes, schema
+    if len(data) != 1:
+        raise ConfigError(f"{len(data)} episode files given; give one (or robot logs with --mapping)")
+    if start is not None or end is not None or chunk_s is not None:
+        raise ConfigError(
+            "--start, --end and --chunk-s apply to robot logs; episode files are already episodes"
+        )
+    return Episodes.load(data[0]).nominal(), None
 
 
 def export_mcap(

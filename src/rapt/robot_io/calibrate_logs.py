@@ -14,11 +14,12 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from rapt.calibrate.apply import calibrate_checkpoint
+from rapt.monitor.calibrate import calibrate_checkpoint
 from rapt.calibrate.gates import GateConfig, fit_calibration
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
@@ -96,7 +97,7 @@ def calibrate_from_logs(
     traces = Scorer(ckpt).score_episodes(chunks)
     folds = [list(range(0, len(traces), 2)), list(range(1, len(traces), 2))]
     events, steps = 0, 0
-    fold_cfg = GateConfig(**{**cfg.__dict__, "mode": "envelope"})
+    fold_cfg = replace(cfg, mode="envelope")
     for fit_idx, test_idx in (folds, folds[::-1]):
         cal = fit_calibration([traces[i] for i in fit_idx], ckpt.dim_names, fold_cfg)
         for i in test_idx:
@@ -140,12 +141,17 @@ def calibrate_from_logs(
 
 
 def load_logs(
-    logs: Sequence[str | os.PathLike], ckpt: Checkpoint, mapping, max_gap_ms=None
+    logs: Sequence[str | os.PathLike],
+    ckpt: Checkpoint,
+    mapping,
+    max_gap_ms=None,
+    start_s: float | None = None,
+    end_s: float | None = None,
 ) -> Episodes:
-    """Read several logs into one nominal episode set in the checkpoint's layout."""
+    """Read several logs (each cut to the window ``start_s``-``end_s``) into one nominal set."""
     from rapt.robot_io.score import load_log
 
-    sets = [load_log(p, ckpt, mapping, max_gap_ms).episodes for p in logs]
+    sets = [load_log(p, ckpt, mapping, max_gap_ms, start_s, end_s).episodes for p in logs]
     eps = Episodes.concat(sets)
     eps.source = ", ".join(str(p) for p in logs)
     return eps

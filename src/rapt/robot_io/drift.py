@@ -6,8 +6,17 @@ with the calibration's median ``base`` and local threshold ``thr``: 0 is typical
 command, actions; from the dimension names) and per body part and signal kind (``legs/position``,
 ``arms/velocity``, ...) the report gives the mean of this over the group's
 dimensions in consecutive windows of ``window_s`` seconds, the excess NLL over the median in nats,
-and a least-squares trend per hour. A group whose last third of windows averages above
-``drift_level`` (default 0.3) is flagged as drifting, even when no single step alarms.
+and a least-squares trend per hour (only over at least ``min_trend_s`` of log: a minute of data
+says nothing about an hour). A group whose last third of windows averages above ``drift_level``
+(default 0.3) is flagged as drifting, even when no single step alarms.
+
+The range gate counts too: per group, the fraction of steps with any channel outside the
+calibrated (or declared) range; a group is also drifting when that fraction in its last third of
+windows exceeds ``range_level``. The report's ``anomalous_fraction`` is the monitor's own
+decision (all gates, persistence included), the same number ``rapt score`` gives.
+
+Groups come from the checkpoint's channel schema when it declares them (a mapping's
+``group:``), else from the dimension names.
 """
 
 from __future__ import annotations
@@ -27,56 +36,94 @@ from rapt.monitor.scorer import Scorer
 from rapt.robot_io.resample import NS, Resampled
 
 
+def _groups(ckpt: Checkpoint) -> dict[str, list[int]]:
+    schema = ckpt.channel_schema()
+    declared = schema.groups()
+    groups: dict[str, list[int]] = {}
+    for i, n in enumerate(ckpt.dim_names):
+        spec = schema.channels[i]
+        part = spec.group if declared else body_part(n)
+        if part is None:
+            continue
+        kind = spec.role if spec.role != "other" else (None if declared else signal_kind(n))
+        groups.setdefault(part, []).append(i)
+        if kind:  # finer groups, e.g. legs/position: a drift in a few sensors is not averaged away
+            groups.setdefault(f"{part}/{kind}", []).append(i)
+    return {g: idx for g, idx in groups.items() if not ("/" in g and idx == groups[g.split("/")[0]])}
+
+
 def drift_report(
-    ckpt: Checkpoint, log: Resampled, window_s: float = 10.0, drift_level: float = 0.3
+    ckpt: Checkpoint,
+    log: Resampled,
+    window_s: float = 10.0,
+    drift_level: float = 0.3,
+    range_level: float = 0.05,
+    min_trend_s: float = 60.0,
 ) -> dict[str, Any]:
     """Windowed per-group drift of ``log`` relative to the checkpoint's calibration."""
     if ckpt.calibration is None:
         raise NotFittedError("checkpoint is not calibrated; run 'rapt calibrate' first")
     cal = Calibration.from_dict(ckpt.calibration)
     traces = Scorer(ckpt).score_episodes(log.episodes)
-    times, rel, excess = [], [], []
-    for (scores, _obs, valid), ticks in zip(traces, log.tick_ns, strict=True):
+    times, rel, excess, outside, flagged = [], [], [], [], []
+    for (scores, obs, valid), ticks in zip(traces, log.tick_ns, strict=True):
         keep = valid.copy()
         keep[: cal.config.warmup_steps] = False
-        times.append((ticks[keep] - log.t0_ns) / NS)
+        flagged.append(cal.episode_risk(scores, obs, valid) > 1.0)
+        times.append(log.seconds(ticks[keep]))
         s = scores[keep].astype(np.float64)
         rel.append((s - cal.local_base) / (cal.local_thr - cal.local_base))
         excess.append(s - cal.local_base)
+        rng = cal.risks(s, obs[keep].astype(np.float64))[2]
+        outside.append(rng > 1.0)
     t = np.concatenate(times)
-    r, x = np.concatenate(rel), np.concatenate(excess)
-    groups: dict[str, list[int]] = {}
-    for i, n in enumerate(ckpt.dim_names):
-        groups.setdefault(body_part(n), []).append(i)
-        # finer groups, e.g. legs/position: a drift in a few sensors is not averaged away
-        groups.setdefault(f"{body_part(n)}/{signal_kind(n)}", []).append(i)
+    r, x, out = np.concatenate(rel), np.concatenate(excess), np.concatenate(outside)
+    flags = np.concatenate(flagged)
+    groups = _groups(ckpt)
     edges = np.arange(0.0, max(float(t.max(initial=0.0)), 0.0) + window_s, window_s)
     which = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(edges) - 1)
     used = np.unique(which)
     out_groups = {}
+    covered = float(t.max(initial=0.0) - t.min(initial=0.0)) if t.size else 0.0
+    trend_ok = covered >= min_trend_s and len(used) >= 2
     for g, idx in groups.items():
         gr, gx = r[:, idx].mean(axis=1), x[:, idx].mean(axis=1)
+        go = out[:, idx].any(axis=1)
         w_rel = [float(gr[which == k].mean()) for k in used]
         w_exc = [float(gx[which == k].mean()) for k in used]
+        w_out = [float(go[which == k].mean()) for k in used]
         mid = [float(edges[k] + window_s / 2) for k in used]
-        slope = float(np.polyfit(mid, w_rel, 1)[0] * 3600.0) if len(used) >= 2 else 0.0
+        recent = slice(len(w_rel) - max(1, len(w_rel) // 3), None)
+        slope = float(np.polyfit(mid, w_rel, 1)[0] * 3600.0) if trend_ok else None
         out_groups[g] = {
             "dims": len(idx),
             "window_mid_s": mid,
             "relative": w_rel,
             "excess_nll": w_exc,
+            "out_of_range_windows": w_out,
             "mean_relative": float(gr.mean()),
             "last_relative": w_rel[-1],
+            "out_of_range": float(go.mean()),
             "trend_per_hour": slope,
-            "recent_relative": float(np.mean(w_rel[-max(1, len(w_rel) // 3) :])),
-            "drifting": bool(np.mean(w_rel[-max(1, len(w_rel) // 3) :]) > drift_level),
+            "recent_relative": float(np.mean(w_rel[recent])),
+            "recent_out_of_range": float(np.mean(w_out[recent])),
+            "drifting": bool(
+                np.mean(w_rel[recent]) > drift_level or np.mean(w_out[recent]) > range_level
+            ),
         }
     return {
         "source": log.episodes.source,
         "window_s": window_s,
         "drift_level": drift_level,
+        "range_level": range_level,
+        "range_gate": bool(cal.config.use_range),
         "scored_steps": int(t.size),
         "span_s": log.span_s,
+        "anomalous_fraction": float(flags.mean()) if flags.size else 0.0,
+        "out_of_range_fraction": float(out.any(axis=1).mean()) if out.size else 0.0,
+        "trend_note": None
+        if trend_ok
+        else f"no trend per hour: {covered:.0f} s of scored log is under {min_trend_s:g} s",
         "groups": out_groups,
         "drifting_groups": [g for g, v in out_groups.items() if v["drifting"]],
     }
