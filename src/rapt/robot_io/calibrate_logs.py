@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from rapt.monitor.calibrate import calibrate_checkpoint
+from rapt.calibrate.apply import calibrate_checkpoint
 from rapt.calibrate.gates import GateConfig, fit_calibration
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
