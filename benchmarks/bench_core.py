@@ -138,9 +138,7 @@ def _ort_stepper(ckpt: Checkpoint, obs: np.ndarray, act: np.ndarray):
 
 def _numpy_floor(net):
     """Only the matrix-vector products of one step, over the same weights, into fixed buffers."""
-    mats = [net.inp[0]] + [m for blk in net.enc for m in (blk[2][0], blk[3][0])]
-    mats += [net.w_ih, net.w_hh, net.to_latent[0], net.from_latent[0]]
-    mats += [m for blk in net.dec for m in (blk[2][0], blk[3][0])] + [net.head[0]]
+    mats = net.matrices  # (in, out), in the order the step multiplies them
     ins = [np.ones((1, m.shape[0]), np.float32) for m in mats]
     outs = [np.empty((1, m.shape[1]), np.float32) for m in mats]
     work = list(zip(ins, mats, outs))

@@ -9,8 +9,9 @@ units (reconstruction: o_t; forward dynamics: o_{t+1}). The batch axis is dynami
 (dimension names, rate, objective, normalisation, calibration, schema version) is stored as JSON
 in the model's metadata. Weights are embedded: there is no external data file.
 
-Building the graph from the weights (rather than tracing torch) keeps export torch-free and makes
-the graph op-for-op the same as :class:`rapt.monitor.runtime.NumpyNet`.
+Building the graph from the weights (rather than tracing torch) keeps export torch-free; the graph
+walks the same architecture spec (:mod:`rapt.model.spec`) as :class:`rapt.monitor.runtime.NumpyNet`,
+op for op.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ import numpy as np
 from rapt._atomic import atomic_path
 from rapt._deps import require
 from rapt.checkpoint import SCHEMA_VERSION, Checkpoint
+from rapt.model import spec
+from rapt.model.spec import Architecture
 
 OPSET = 17
 CONTRACT_KEY = "rapt_contract"
@@ -58,9 +61,9 @@ class _Graph:
     def silu(self, x: str) -> str:
         return self.op("Mul", [x, self.op("Sigmoid", [x])])
 
-    def layer_norm(self, x: str, w: np.ndarray, b: np.ndarray, base: str) -> str:
+    def layer_norm(self, x: str, w: np.ndarray, b: np.ndarray, base: str, eps: float) -> str:
         return self.op("LayerNormalization", [x, self.const(w, base + ".w"), self.const(b, base + ".b")],
-                       axis=-1, epsilon=1e-5)
+                       axis=-1, epsilon=eps)
 
     def cols(self, x: str, lo: int, hi: int) -> str:
         starts = self.const(np.array([lo], np.int64), "lo")
@@ -70,43 +73,55 @@ class _Graph:
 
 
 def _network(g: _Graph, ckpt: Checkpoint, x: str, h_in: str) -> tuple[str, str, str]:
-    cfg, w = ckpt.model, ckpt.weights
-    lin = lambda inp, p: g.linear(inp, w[p + ".weight"], w[p + ".bias"], p)  # noqa: E731
+    """The step's nodes, one architecture layer at a time (:mod:`rapt.model.spec`)."""
+    w = ckpt.weights
+    arch = Architecture(ckpt.model)
+    y, h_out = x, h_in
+    *layers, head = arch.layers
+    for layer in layers:
+        if isinstance(layer, spec.GRUCell):
+            y = h_out = _gru(g, w, layer, y, h_in)
+        else:
+            y = _layer(g, w, layer, y)
+            if layer == arch.bridge:  # a per-step bridge: the state passes through
+                h_out = g.op("Identity", [h_in], out="h_out")
+    mu_n, lv = _gaussian(g, head, y)
+    return mu_n, lv, h_out
 
-    def blocks(y: str, side: str) -> str:
-        for i in range(cfg.n_blocks):
-            p = f"{side}.{i}"
-            n = g.layer_norm(y, w[p + ".norm.weight"], w[p + ".norm.bias"], p + ".norm")
-            z = lin(g.silu(lin(n, p + ".fc1")), p + ".fc2")
-            y = g.op("Add", [y, z]) if cfg.residual else z
-        return y
 
-    y = blocks(lin(x, "inp"), "enc")
-    e = cfg.embed_dim
-    if cfg.recurrent:
-        gi = g.linear(y, w["gru.weight_ih_l0"], w["gru.bias_ih_l0"], "gru.ih")
-        gh = g.linear(h_in, w["gru.weight_hh_l0"], w["gru.bias_hh_l0"], "gru.hh")
-        r = g.op("Sigmoid", [g.op("Add", [g.cols(gi, 0, e), g.cols(gh, 0, e)])])
-        zg = g.op("Sigmoid", [g.op("Add", [g.cols(gi, e, 2 * e), g.cols(gh, e, 2 * e)])])
-        n = g.op("Tanh", [g.op("Add", [g.cols(gi, 2 * e, 3 * e), g.op("Mul", [r, g.cols(gh, 2 * e, 3 * e)])])])
-        # h' = n + z * (h - n)  ==  (1 - z) * n + z * h
-        h_out = g.op("Add", [n, g.op("Mul", [zg, g.op("Sub", [h_in, n])])], out="h_out")
-        y = h_out
-    else:
-        y = g.op("Tanh", [lin(y, "bridge")])
-        h_out = g.op("Identity", [h_in], out="h_out")
-    y = lin(g.silu(lin(y, "to_latent")), "from_latent")
-    y = blocks(y, "dec")
-    out = lin(g.layer_norm(y, w["out_norm.weight"], w["out_norm.bias"], "out_norm"), "head")
-    d = cfg.obs_dim
+def _layer(g: _Graph, w, layer: spec.Layer, y: str) -> str:
+    if isinstance(layer, spec.Linear):
+        y = g.linear(y, w[layer.weight], w[layer.bias], layer.name)
+        return {"none": lambda v: v, "silu": g.silu, "tanh": lambda v: g.op("Tanh", [v])}[layer.activation](y)
+    if isinstance(layer, spec.LayerNorm):
+        return g.layer_norm(y, w[layer.weight], w[layer.bias], layer.name, layer.eps)
+    if isinstance(layer, spec.ResBlock):
+        z = _layer(g, w, layer.fc2, _layer(g, w, layer.fc1, _layer(g, w, layer.norm, y)))
+        return g.op("Add", [y, z]) if layer.residual else z
+    raise TypeError(f"no ONNX nodes for layer {layer!r}")
+
+
+def _gru(g: _Graph, w, cell: spec.GRUCell, y: str, h_in: str) -> str:
+    e = cell.dim
+    gi = g.linear(y, w[cell.weight_ih], w[cell.bias_ih], "gru.ih")
+    gh = g.linear(h_in, w[cell.weight_hh], w[cell.bias_hh], "gru.hh")
+    r = g.op("Sigmoid", [g.op("Add", [g.cols(gi, 0, e), g.cols(gh, 0, e)])])
+    zg = g.op("Sigmoid", [g.op("Add", [g.cols(gi, e, 2 * e), g.cols(gh, e, 2 * e)])])
+    n = g.op("Tanh", [g.op("Add", [g.cols(gi, 2 * e, 3 * e), g.op("Mul", [r, g.cols(gh, 2 * e, 3 * e)])])])
+    # h' = n + z * (h - n)  ==  (1 - z) * n + z * h
+    return g.op("Add", [n, g.op("Mul", [zg, g.op("Sub", [h_in, n])])], out="h_out")
+
+
+def _gaussian(g: _Graph, head: spec.GaussianHead, out: str) -> tuple[str, str]:
+    d = head.obs_dim
     mu_n, raw = g.cols(out, 0, d), g.cols(out, d, 2 * d)
-    hi = g.const(np.array(cfg.logvar_max, np.float32), "lv_max")
-    lo = g.const(np.array(cfg.logvar_min, np.float32), "lv_min")
+    hi = g.const(np.array(head.logvar_max, np.float32), "lv_max")
+    lo = g.const(np.array(head.logvar_min, np.float32), "lv_min")
     lv = g.op("Sub", [hi, g.op("Softplus", [g.op("Sub", [hi, raw])])])
     lv = g.op("Add", [lo, g.op("Softplus", [g.op("Sub", [lv, lo])])])
-    if not cfg.probabilistic:  # unit variance: log_var = 0, same shape as mu
+    if not head.probabilistic:  # unit variance: log_var = 0, same shape as mu
         lv = g.op("Mul", [mu_n, g.const(np.array(0.0, np.float32), "zero")])
-    return mu_n, lv, h_out
+    return mu_n, lv
 
 
 def export_onnx(ckpt: Checkpoint, path: str | os.PathLike) -> Path:

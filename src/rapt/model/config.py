@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
 from rapt.errors import ConfigError
+from rapt.model.spec import Architecture
 
 Objective = Literal["reconstruction", "forward_dynamics"]
 OBJECTIVES = ("reconstruction", "forward_dynamics")
@@ -93,12 +94,4 @@ def preset(name: str, obs_dim: int, action_dim: int = 0, **overrides: Any) -> Mo
 
 def parameter_count(cfg: ModelConfig) -> int:
     """Number of trainable parameters, computed from the architecture alone."""
-    e, lat, n = cfg.embed_dim, cfg.latent_dim, cfg.n_blocks
-    block = 2 * e + 2 * (e * e + e)  # LayerNorm + two linear layers
-    count = cfg.input_dim * e + e  # input projection
-    count += n * block  # encoder
-    count += 2 * (3 * e * e + 3 * e) if cfg.recurrent else e * e + e
-    count += e * lat + lat + lat * e + e  # bottleneck in and out
-    count += n * block  # decoder
-    count += 2 * e + e * 2 * cfg.obs_dim + 2 * cfg.obs_dim  # final norm + head
-    return count
+    return Architecture(cfg).parameter_count()

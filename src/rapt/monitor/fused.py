@@ -35,6 +35,7 @@ import numpy as np
 from numba import njit, types
 
 from rapt.model.config import ModelConfig
+from rapt.model.spec import Architecture
 
 _FM = {"reassoc", "contract", "nsz"}  # no nnan/ninf: isfinite must keep its meaning
 # error_model="numpy": x / 0 gives inf/nan as in numpy instead of a ZeroDivisionError branch,
@@ -442,33 +443,18 @@ def pack_weights(cfg: ModelConfig, weights: dict[str, np.ndarray]):
     """The weight matrices (out, in) in reading order, aligned, in one buffer; and the small
     parameters (biases, norms) in another, in the order :func:`fused_step` walks them.
 
-    Returns (wf, small parameters, views of the matrices in wf); the caller prepends the
+    Both orders are the architecture spec's parameter table (:mod:`rapt.model.spec`): per layer,
+    its matrices go to the first buffer and its vectors to the second, then the log-variance
+    clamps. Returns (wf, small parameters, views of the matrices in wf); the caller prepends the
     normalisation constants to the small parameters.
     """
-    f32 = lambda k: np.asarray(weights[k], dtype=np.float32)  # noqa: E731
-    mats: list[np.ndarray] = [f32("inp.weight")]
-    small: list[np.ndarray] = [f32("inp.bias")]
-
-    def blocks(side: str) -> None:
-        for i in range(cfg.n_blocks):
-            p = f"{side}.{i}"
-            mats.extend([f32(p + ".fc1.weight"), f32(p + ".fc2.weight")])
-            small.extend([f32(p + ".norm.weight"), f32(p + ".norm.bias"),
-                          f32(p + ".fc1.bias"), f32(p + ".fc2.bias")])  # fmt: skip
-
-    blocks("enc")
-    if cfg.recurrent:
-        mats.extend([f32("gru.weight_ih_l0"), f32("gru.weight_hh_l0")])
-        small.extend([f32("gru.bias_ih_l0"), f32("gru.bias_hh_l0")])
-    else:
-        mats.append(f32("bridge.weight"))
-        small.append(f32("bridge.bias"))
-    mats.extend([f32("to_latent.weight"), f32("from_latent.weight")])
-    small.extend([f32("to_latent.bias"), f32("from_latent.bias")])
-    blocks("dec")
-    mats.append(f32("head.weight"))
-    small.extend([f32("out_norm.weight"), f32("out_norm.bias"), f32("head.bias"),
-                  np.array([cfg.logvar_min, cfg.logvar_max], np.float32)])  # fmt: skip
+    arch = Architecture(cfg)
+    mats: list[np.ndarray] = []
+    small: list[np.ndarray] = []
+    for p in arch.params:
+        (mats if len(p.shape) == 2 else small).append(np.asarray(weights[p.key], dtype=np.float32))
+    g = arch.gaussian
+    small.append(np.array([g.logvar_min, g.logvar_max], np.float32))
     offsets, o = [], 0
     for m in mats:
         offsets.append(o)
