@@ -1,11 +1,21 @@
 """The monitor in the loop of the G1 simulator, with a safety response on alarm.
 
     sim = Simulator("velocity", "ppo")
-    guard = MonitorInTheLoop(Monitor.from_checkpoint("monitor/"), sim, response="stand")
-    record = sim.run(seed, 20.0, fault="friction", on_step=guard)
+    guard = MonitorInTheLoop(Monitor.from_checkpoint("monitor/"), sim, response="substitute",
+                             schema=channel_schema("velocity"))
+    record = sim.run(seed, 20.0, fault="frozen_sensor", on_step=guard)
 
-Responses (chosen once the monitor alarms; the alarm latches for the rest of the episode):
+Responses:
 
+* ``substitute`` (velocity task): sensor-fault accommodation. Channels the monitor names (local
+  or range gate), or that its staleness statistics find frozen, are replaced by the monitor's own
+  prediction, clamped into the channel envelope, for the policy and for the monitor's next input
+  (:mod:`rapt.monitor.substitute`). When a substitution passes its bound, too many channels are
+  flagged, or an alarm names no sensor channel within ``name_within_s``, it escalates to
+  ``fallback`` (default ``stand``; an ongoing substitution continues under it).
+* ``auto``: the response by cause: at the first alarm the physical consistency checks of the log
+  so far pick a cause, and the :class:`~rapt.monitor.substitute.ResponsePolicy` table its
+  response (sensor -> ``substitute``, actuator/contact/latency -> ``stand`` by default).
 * ``stand`` (velocity task): keep the policy in control but command zero velocity, so it stops
   walking and balances in place.
 * ``hold``: stop following the policy and hold the default pose, with the PD damping raised
@@ -20,39 +30,168 @@ from typing import Literal
 
 import numpy as np
 
+from rapt.channels import ChannelSchema
 from rapt.errors import ConfigError
 from rapt.monitor import Monitor
+from rapt.monitor.substitute import (
+    ChannelSubstitution,
+    ResponsePolicy,
+    SubstitutionConfig,
+    physical_checks,
+)
 from rapt.sim.rollout import HookResponse, Simulator, StepInfo
+from rapt.sim.scene import CONTROL_DT
 
-RESPONSES = ("stand", "hold", "stop")
+RESPONSES = ("substitute", "auto", "stand", "hold", "stop")
+
+# where the loco policy's input (rapt.sim.policies.LocoPolicy.observe) holds each sensor term
+_LOCO_GYRO, _LOCO_Q, _LOCO_DQ, _LOCO_GRAV = slice(29, 32), slice(37, 66), slice(66, 95), slice(95, 98)
+_LOCO_SCALE = {"gyro": 0.25, "joint_vel": 0.05}
 
 
 class MonitorInTheLoop:
-    """``on_step`` hook: steps the monitor on every control step, responds on the first alarm."""
+    """``on_step`` hook: steps the monitor on every control step, responds to its alarms.
 
-    def __init__(self, monitor: Monitor, sim: Simulator, response: Literal["stand", "hold", "stop"] = "stand",
-                 damping_gain: float = 3.0) -> None:
+    Args:
+        monitor: a calibrated forward-dynamics :class:`~rapt.monitor.Monitor`.
+        sim: the simulator whose policy is guarded.
+        response: see the module docstring.
+        damping_gain: PD damping factor of ``hold``.
+        schema: the channel schema (roles, declared envelope) of ``substitute``/``auto``; default:
+            the simulator's (:func:`rapt.sim.sensors.channel_schema`). Channels without a declared
+            envelope are clamped into the calibration's range bounds.
+        substitution: timing of ``substitute`` (:class:`SubstitutionConfig`).
+        policy: the cause -> response table of ``auto``.
+        fallback: the response a substitution escalates to (``stand``, ``hold`` or ``stop``).
+        name_within_s: an alarm that names no substitutable channel this long escalates.
+    """
+
+    def __init__(self, monitor: Monitor, sim: Simulator,
+                 response: Literal["substitute", "auto", "stand", "hold", "stop"] = "stand",
+                 damping_gain: float = 3.0, schema: ChannelSchema | None = None,
+                 substitution: SubstitutionConfig | None = None,
+                 policy: ResponsePolicy | None = None,
+                 fallback: Literal["stand", "hold", "stop"] = "stand",
+                 name_within_s: float = 0.5) -> None:  # fmt: skip
         if response not in RESPONSES:
             raise ConfigError(f"response={response!r}; choose one of {RESPONSES}")
+        if fallback not in ("stand", "hold", "stop"):
+            raise ConfigError(f"fallback={fallback!r}; choose one of stand, hold, stop")
         self.monitor, self.sim, self.response, self.damping_gain = monitor, sim, response, damping_gain
+        self.fallback, self.policy = fallback, policy or ResponsePolicy()
+        self.sub: ChannelSubstitution | None = None
+        if response in ("substitute", "auto"):
+            if sim.task != "velocity":
+                raise ConfigError(f"response={response!r} needs the velocity task (its policy input "
+                                  f"is rebuilt from the corrected reading); got {sim.task!r}")  # fmt: skip
+            if schema is None:
+                from rapt.sim.sensors import channel_schema
+
+                schema = channel_schema(sim.task, sim.g1)
+            self.sub = ChannelSubstitution.from_monitor(monitor, schema, substitution, CONTROL_DT)
+            d = len(monitor.dim_names)
+            self._mu, self._sd = np.zeros(d, np.float32), np.zeros(d, np.float32)
+        # a frozen channel is sensor evidence on its own: substitute it before any alarm
+        self._sensor_mode = "substitute" if response == "substitute" else self.policy.response("sensor")
+        self.name_within = int(round(name_within_s / CONTROL_DT))
+        self._reset()
+
+    def _reset(self) -> None:
         self.alarm_step: int | None = None
+        """The first alarm's step (None: no alarm)."""
         self.verdict = None
+        self.mode: str | None = None
+        """The response in force: None (nothing yet), ``substitute`` or a fallback."""
+        self.cause: tuple[str, list[str]] | None = None
+        """``auto``: the cause picked at the first alarm, with the evidence."""
+        self.escalation_step: int | None = None
+        self.first_substitution: int | None = None
+        self._sub_on = self.sub is not None and self._sensor_mode == "substitute"
+        self._log_obs: list[np.ndarray] = []
+        self._log_act: list[np.ndarray] = []
+        self._steps: list[bool] = []
+        if self.sub is not None:
+            self.sub.reset()
 
     def __call__(self, info: StepInfo) -> HookResponse | None:
         if info.t == 0:
             self.monitor.reset()
-            self.alarm_step, self.verdict = None, None
-        if self.alarm_step is None:
-            v = self.monitor.step(info.obs, info.action)
-            if v.is_anomaly:
-                self.alarm_step, self.verdict = info.t, v
-                if self.response == "hold":
-                    self.sim.kd = self.sim.kd * self.damping_gain
-        if self.alarm_step is None:
-            return None
-        if self.response == "stand":
+            self._reset()
+        obs, action, changed = info.obs, info.action, False
+        if self._sub_on:
+            mean = self.monitor.predict_next(self._mu)
+            std = self.monitor.prediction_std(self._sd)
+            obs = self.sub.begin(info.obs, mean, std)
+            if self.sub.active.any():
+                if self.first_substitution is None:
+                    self.first_substitution = info.t
+                    if self.mode is None:
+                        self.mode = "substitute"
+                action = self.sim.policy.act(self._policy_input(info.policy_obs, obs)[None])
+                changed = True
+            if self.sub.escalated and self.escalation_step is None:
+                self._escalate(info.t)
+        self._steps.append(changed)
+        if self.response == "auto":
+            self._log_obs.append(info.obs)
+            self._log_act.append(np.asarray(action, np.float32))
+        v = self.monitor.step(obs, np.asarray(action, np.float32))
+        if v.is_anomaly and self.alarm_step is None:
+            self.alarm_step, self.verdict = info.t, v
+            if self.mode is None:
+                self.mode = self._first_response(info.t)
+                self._sub_on = self._sub_on and self.mode == "substitute"
+        if self.mode == "substitute" and self.sub is not None:
+            self.sub.observe(v)
+            quiet = self.first_substitution is None
+            if quiet and self.alarm_step is not None and info.t - self.alarm_step >= self.name_within:
+                self._escalate(info.t)
+        return self._apply(info, action if changed else None)
+
+    def _first_response(self, t: int) -> str:
+        if self.response != "auto":
+            if self.response == "hold":
+                self.sim.kd = self.sim.kd * self.damping_gain
+            return self.response
+        frozen = self.sub.guard is not None and bool(self.sub.guard.frozen.any())
+        checks = None
+        if t >= 160:  # the checks need a 1.5 s reference window before the assumed onset
+            checks = physical_checks(np.asarray(self._log_obs), self.sub.schema,
+                                     np.asarray(self._log_act), None, CONTROL_DT, t,
+                                     max(0, t - 50))  # fmt: skip
+        self.cause = self.policy.cause(checks, frozen)
+        mode = self.policy.response(self.cause[0])
+        if mode == "hold":
+            self.sim.kd = self.sim.kd * self.damping_gain
+        return mode
+
+    def _escalate(self, t: int) -> None:
+        self.escalation_step = t
+        if self.fallback == "hold" and self.mode != "hold":
+            self.sim.kd = self.sim.kd * self.damping_gain
+        self.mode = self.fallback
+
+    def _apply(self, info: StepInfo, action: np.ndarray | None) -> HookResponse | None:
+        if self.mode == "stand":
             self.sim.policy.command = np.zeros(3)  # also undoes a command resampled this step
-            return None
-        if self.response == "stop":
+        elif self.mode == "stop":
             return HookResponse(stop=True)
-        return HookResponse(action=np.zeros_like(info.action))  # q* = default pose
+        elif self.mode == "hold":
+            return HookResponse(action=np.zeros_like(info.action))  # q* = default pose
+        return None if action is None else HookResponse(action=action)
+
+    def _policy_input(self, policy_obs: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """The loco policy's input with its sensor terms taken from the corrected reading."""
+        p = np.array(policy_obs, np.float32)
+        s = self.sub.schema
+        terms = (("gyro", _LOCO_GYRO), ("gravity", _LOCO_GRAV), ("joint_pos", _LOCO_Q),
+                 ("joint_vel", _LOCO_DQ))  # fmt: skip
+        for role, sl in terms:
+            idx = s.indices(role)
+            p[sl] = _LOCO_SCALE.get(role, 1.0) * obs[idx]
+        return p
+
+    @property
+    def steps_substituted(self) -> np.ndarray:
+        """(T,) bool: the steps of the last episode on which a channel was substituted."""
+        return np.asarray(self._steps, bool)

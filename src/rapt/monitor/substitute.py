@@ -1,0 +1,354 @@
+"""Sensor-fault accommodation: feed the controller the monitor's own prediction for a bad channel.
+
+A forward-dynamics monitor predicts every observation channel one step ahead. When it names
+specific sensor channels (the local or range gate fires on them, or the staleness guard sees them
+frozen), :class:`ChannelSubstitution` replaces those channels of the observation by the predicted
+mean, clamped into the channel envelope. The caller feeds the corrected observation both to the
+policy and back to the monitor, so the model runs open loop on the substituted channels and closed
+loop on the rest (analytical redundancy)::
+
+    raw o_t ──► begin(o_t, mu_t, sigma_t) ──► o'_t ──► policy ──► a_t
+                  ▲ (channels in `active`: o'_t = clip(mu_t, lo, hi))  │
+                  │                                                  ▼
+    mu_{t+1} ◄── monitor.step(o'_t, a_t) ──► verdict ──► observe(verdict): new channels
+
+Per channel, a substitution lasts until its raw reading has agreed with the prediction for
+``release_s`` (``|o - mu| <= release_sigma * sigma * sqrt(1 + k)``, k the steps substituted so far
+up to ``drift_s``: the open-loop prediction drifts, so the band widens with it; and not frozen),
+or until ``max_s``. A channel flagged again within ``rearm_s`` of its release is held to the
+bound (no flapping between a biased reading and its prediction). At the bound, or when more than ``max_fraction`` of the sensor channels are flagged at once (a
+fault that corrupts everything, such as a stale state estimate, leaves nothing to predict from),
+:attr:`ChannelSubstitution.escalated` is set and the caller switches to its fallback response.
+
+:class:`ResponsePolicy` picks the response from the cause the physical consistency checks point
+to at detection: sensor evidence -> ``substitute``; actuator or contact evidence -> ``stand``;
+otherwise the configured default. Numpy only (no torch); a step costs tens of microseconds.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from rapt.channels import ChannelSchema
+from rapt.errors import ConfigError
+from rapt.monitor.staleness import StalenessGuard
+
+SENSOR_ROLES = ("gyro", "gravity", "orientation", "linear_acc", "joint_pos", "joint_vel",
+                "joint_torque")  # fmt: skip
+"""Roles whose channels are sensor readings and may be substituted (never commands or actions)."""
+VECTOR_ROLES = ("gyro", "gravity", "orientation", "linear_acc")
+"""Roles measured as one vector by one device: a fault on one axis is taken to hit all axes."""
+CAUSES = ("sensor", "latency", "actuator", "contact", "unknown")
+RESPONSES = ("substitute", "stand", "hold", "stop")
+
+
+@dataclass(frozen=True)
+class SubstitutionConfig:
+    """When channels are substituted, for how long, and when to give up."""
+
+    roles: tuple[str, ...] = SENSOR_ROLES
+    """Channel roles that may be substituted; flagged channels of other roles are ignored."""
+    release_s: float = 1.0
+    """A channel is released once its raw reading has agreed with the prediction this long."""
+    release_sigma: float = 3.0
+    """Agreement: ``|raw - predicted mean| <= release_sigma * predicted std``."""
+    drift_s: float = 1.0
+    """The release band widens as ``sqrt(1 + k)`` over the first ``drift_s`` of a substitution."""
+    rearm_s: float = 2.0
+    """A channel flagged again this soon after its release is held until the bound."""
+    max_s: float = 10.0
+    """Bound on one channel's substitution (s); past it the substitution escalates."""
+    max_fraction: float = 0.5
+    """More than this fraction of the substitutable channels flagged at once escalates instead
+    (too little is left measured to predict the rest from)."""
+    expand: bool = True
+    """Substitute the sibling channels of a flagged one: the other readings of the same joint, the
+    other axes of a vector sensor (the same device reports them)."""
+    use_staleness: bool = True
+    """Flag frozen channels with the calibration's staleness statistics (on the raw readings)."""
+
+    def __post_init__(self) -> None:
+        bad = [r for r in self.roles if r not in SENSOR_ROLES]
+        if bad:
+            raise ConfigError(f"SubstitutionConfig.roles has {bad}; substitutable roles: "
+                              f"{', '.join(SENSOR_ROLES)}")  # fmt: skip
+        for name in ("release_s", "release_sigma", "drift_s", "rearm_s", "max_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"SubstitutionConfig.{name}={v!r} must be a finite number > 0")
+        if not 0.0 < self.max_fraction <= 1.0:
+            raise ConfigError(f"SubstitutionConfig.max_fraction={self.max_fraction!r} must be in (0, 1]")
+        if self.release_s >= self.max_s:
+            raise ConfigError(f"SubstitutionConfig.release_s={self.release_s} must be below "
+                              f"max_s={self.max_s}")  # fmt: skip
+
+
+def envelope(schema: ChannelSchema, range_lo, range_hi) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) (D,) float32: the declared channel envelope, the calibration's range bounds where
+    a channel declares none."""
+    lo, hi = schema.envelope()
+    lo = np.where(np.isnan(lo), np.asarray(range_lo, np.float64), lo)
+    hi = np.where(np.isnan(hi), np.asarray(range_hi, np.float64), hi)
+    return lo.astype(np.float32), hi.astype(np.float32)
+
+
+class ChannelSubstitution:
+    """Which channels are replaced by the prediction, per step of one stream.
+
+    Use: ``sub.reset()`` per episode; per step ``o = sub.begin(raw, mu, sigma)`` before the policy,
+    then ``sub.observe(verdict)`` after ``monitor.step(o, action)``.
+
+    Args:
+        schema: the channels (roles, joints, declared envelope).
+        lo, hi: (D,) the envelope predictions are clamped into (see :func:`envelope`).
+        dt: control period (s).
+        config: timing and scope.
+        staleness: a fitted :class:`StalenessGuard` run on the raw readings (None: not used).
+    """
+
+    def __init__(self, schema: ChannelSchema, lo: np.ndarray, hi: np.ndarray, dt: float,
+                 config: SubstitutionConfig | None = None,
+                 staleness: StalenessGuard | None = None) -> None:  # fmt: skip
+        self.config = cfg = config or SubstitutionConfig()
+        d = len(schema)
+        self.schema, self.dim_names = schema, schema.names
+        self.lo, self.hi = np.asarray(lo, np.float32), np.asarray(hi, np.float32)
+        if self.lo.shape != (d,) or self.hi.shape != (d,) or not (self.lo <= self.hi).all():
+            raise ConfigError(f"envelope lo/hi must be (D,) = ({d},) with lo <= hi")
+        self.allowed = np.array([c.role in cfg.roles for c in schema.channels])
+        self.siblings = _siblings(schema, self.allowed) if cfg.expand else [[j] for j in range(d)]
+        self.release_steps = max(1, int(round(cfg.release_s / dt)))
+        self.max_steps = max(self.release_steps + 1, int(round(cfg.max_s / dt)))
+        self.max_active = max(1, int(cfg.max_fraction * self.allowed.sum()))
+        self.drift_steps = max(0, int(round(cfg.drift_s / dt)))
+        self.rearm_steps = int(round(cfg.rearm_s / dt))
+        self.guard = staleness if cfg.use_staleness else None
+        self.active = np.zeros(d, bool)
+        """(D,) channels substituted at the last :meth:`begin`."""
+        self.out = np.zeros(d, np.float32)
+        self._since = np.zeros(d, np.int64)
+        self._agree = np.zeros(d, np.int64)
+        self._pending = np.zeros(d, bool)
+        self._ok = np.zeros(d, bool)
+        self._tmp = np.zeros(d, np.float32)
+        self._band = np.zeros(d, np.float32)
+        self._released = np.zeros(d, np.int64)
+        self._sticky = np.zeros(d, bool)
+        self.reset()
+
+    @classmethod
+    def from_monitor(cls, monitor, schema: ChannelSchema | None = None,
+                     config: SubstitutionConfig | None = None, dt: float = 0.02) -> ChannelSubstitution:  # fmt: skip
+        """Built from a :class:`~rapt.monitor.Monitor`: its calibration's range bounds fill the
+        envelope where ``schema`` (default: every channel ``other``, nothing substitutable)
+        declares none; its staleness statistics find frozen channels."""
+        names = list(monitor.dim_names)
+        schema = schema or ChannelSchema.unknown(names)
+        schema.check_names(names, where="monitor")
+        cal = monitor.calibration
+        lo, hi = envelope(schema, cal.range_lo, cal.range_hi)
+        guard = None
+        if cal.staleness is not None:
+            guard = StalenessGuard.from_dict(cal.staleness)
+        return cls(schema, lo, hi, dt, config, guard)
+
+    def reset(self) -> None:
+        """Start a new episode: nothing substituted, not escalated."""
+        self.active[:] = False
+        self._pending[:] = False
+        self._since[:] = 0
+        self._agree[:] = 0
+        self._sticky[:] = False
+        self._released[:] = -(10**9)
+        self.t = 0
+        """Steps since the reset."""
+        self.escalated: str | None = None
+        """Why substitution gave up (the bound, too many channels), else None; latched."""
+        self.steps_substituted = 0
+        """Steps with at least one channel substituted since the reset."""
+        self.ever = np.zeros(len(self.dim_names), bool)
+        """(D,) channels substituted at any step since the reset."""
+        if self.guard is not None:
+            self.guard.reset()
+
+    def flag(self, channels) -> None:
+        """Substitute ``channels`` (names or indices) from the next :meth:`begin` on."""
+        for c in channels:
+            j = self.dim_names.index(c) if isinstance(c, str) else int(c)
+            if self.allowed[j]:
+                for k in self.siblings[j]:
+                    self._pending[k] = True
+
+    def observe(self, verdict) -> None:
+        """Take the channels the monitor named in ``verdict`` (its ``triggered`` names)."""
+        if verdict.is_anomaly and verdict.triggered:
+            self.flag(verdict.triggered)
+
+    def begin(self, raw: np.ndarray, mean: np.ndarray | None, std: np.ndarray | None) -> np.ndarray:
+        """The observation to use at this step (a buffer reused across steps).
+
+        raw: (D,) the reading, physical units; mean, std: (D,) the monitor's prediction for it
+        (``Monitor.predict_next()`` / ``prediction_std()``), None before the first prediction
+        (then nothing can be substituted and ``raw`` comes back unchanged).
+        """
+        raw = np.asarray(raw, np.float32).reshape(-1)
+        frozen = None
+        if self.guard is not None:
+            self.guard.step(raw)
+            frozen = self.guard.frozen
+            self.flag(np.flatnonzero(frozen & ~self.active))
+        np.copyto(self.out, raw)
+        if mean is None or std is None:
+            return self.out
+        act = self.active
+        self.t += 1
+        if act.any():  # release channels whose reading agrees with the prediction again
+            np.subtract(raw, mean, out=self._tmp)
+            np.abs(self._tmp, out=self._tmp)
+            np.minimum(self._since, self.drift_steps, out=self._band, casting="unsafe")
+            self._band += 1.0
+            np.sqrt(self._band, out=self._band)
+            self._band *= self.config.release_sigma * std
+            np.less_equal(self._tmp, self._band, out=self._ok)
+            if frozen is not None:
+                self._ok &= ~frozen
+            self._ok &= ~self._sticky
+            self._agree[:] = np.where(act & self._ok, self._agree + 1, 0)
+            self._since[act] += 1
+            done = act & (self._agree >= self.release_steps) & ~self._pending
+            if done.any():
+                act &= ~done
+                self._released[done] = self.t
+            if self.escalated is None and (self._since[act] > self.max_steps).any():
+                self.escalated = f"substitution longer than {self.config.max_s:g} s"
+        new = self._pending & ~act
+        if new.any():
+            act |= new
+            self._sticky |= new & (self.t - self._released <= self.rearm_steps)
+            self._since[new] = 0
+            self._agree[new] = 0
+        self._pending[:] = False
+        if act.sum() > self.max_active:
+            if self.escalated is None:
+                self.escalated = (f"{int(act.sum())} channels flagged, more than "
+                                  f"{self.max_active} can be predicted from the rest")  # fmt: skip
+            act[:] = False  # open loop on most inputs: the prediction would only drift
+            return self.out
+        if act.any():
+            np.clip(mean, self.lo, self.hi, out=self._tmp)
+            np.copyto(self.out, self._tmp, where=act)
+            self.steps_substituted += 1
+            self.ever |= act
+        return self.out
+
+    @property
+    def substituted(self) -> tuple[str, ...]:
+        """Names of the channels substituted at the last :meth:`begin`."""
+        return tuple(self.dim_names[j] for j in np.flatnonzero(self.active))
+
+
+def _siblings(schema: ChannelSchema, allowed: np.ndarray) -> list[list[int]]:
+    """For each channel, the substitutable channels substituted with it (itself included)."""
+    out = []
+    for j, c in enumerate(schema.channels):
+        sib = {j}
+        for k, o in enumerate(schema.channels):
+            if not allowed[k]:
+                continue
+            if c.joint is not None and o.joint == c.joint and o.role in SENSOR_ROLES and c.role in SENSOR_ROLES:
+                sib.add(k)
+            if c.role in VECTOR_ROLES and o.role == c.role:
+                sib.add(k)
+        out.append(sorted(sib))
+    return out
+
+
+# --------------------------------------------------------------------------- response by cause
+
+
+DEFAULT_TABLE: dict[str, str] = {"sensor": "substitute", "latency": "stand", "actuator": "stand",
+                                 "contact": "stand"}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ResponsePolicy:
+    """Cause of an alarm -> safety response. Causes: ``sensor``, ``latency``, ``actuator``,
+    ``contact``, ``unknown``; responses: ``substitute``, ``stand``, ``hold``, ``stop``."""
+
+    table: Mapping[str, str] = field(default_factory=lambda: dict(DEFAULT_TABLE))
+    """Response per cause; a cause missing here gets ``default``."""
+    default: str = "stand"
+    """Response for ``unknown`` and for causes the table does not list."""
+    jump: float = 4.0
+    """A position/velocity or IMU jump this many times the reference's largest is sensor evidence."""
+    tracking_ratio: float = 3.0
+    """A joint tracking its action target this many times worse than before is actuator evidence."""
+    gyro_offset: float = 0.1
+    """A change of the gyro/gravity offset (rad/s) this large is sensor evidence."""
+
+    def __post_init__(self) -> None:
+        for cause, resp in {**self.table, "unknown": self.default}.items():
+            if cause not in CAUSES:
+                raise ConfigError(f"ResponsePolicy.table has cause {cause!r}; known: {', '.join(CAUSES)}")
+            if resp not in RESPONSES:
+                raise ConfigError(f"ResponsePolicy: response {resp!r} for {cause!r}; choose one of "
+                                  f"{', '.join(RESPONSES)}")  # fmt: skip
+
+    def response(self, cause: str) -> str:
+        """The response for ``cause``."""
+        return self.table.get(cause, self.default) if cause != "unknown" else self.default
+
+    def cause(self, checks: Mapping[str, Any] | None, frozen: bool = False) -> tuple[str, list[str]]:
+        """The cause the evidence points to, and why. ``checks``: the physical consistency checks
+        of the log up to the detection (:func:`physical_checks`); ``frozen``: the staleness guard
+        saw a frozen channel."""
+        if frozen:
+            return "sensor", ["a channel is frozen (staleness guard)"]
+        if not checks:
+            return "unknown", ["no physical checks"]
+        why: list[str] = []
+        rep = checks.get("replayed") or {}
+        if rep.get("steps", 0) >= 10:
+            return "latency", [f"whole reading repeated with lag {rep.get('lag')} on {rep['steps']} steps"]
+        if checks.get("frozen"):
+            why.append(f"frozen readings: {checks['frozen'][0]['name']}")
+        pv = checks.get("position_velocity") or {}
+        if pv.get("swap"):
+            why.append(f"position/velocity jump by opposite amounts on {pv['swap']['pair']}")
+        for row in pv.get("coordinates", []):
+            if (row.get("jump") or 0) >= self.jump and (row.get("isolation") or 0) >= 2.0:
+                why.append(f"{row['name']}: position jumps without velocity ({row['jump']:.1f}x)")
+                break
+        imu = checks.get("imu") or {}
+        if (imu.get("jump") or 0) >= self.jump and (imu.get("isolation") or 0) >= 2.0:
+            why.append(f"gravity direction jumps without gyro rate ({imu['jump']:.1f}x)")
+        if (imu.get("gyro_offset") or 0) >= self.gyro_offset:
+            why.append(f"gyro offset changed by {imu['gyro_offset']:.2f} rad/s")
+        if why:
+            return "sensor", why
+        tr = checks.get("tracking") or {}
+        bad = [r for r in tr.get("joints", []) if (r.get("ratio") or 0) >= self.tracking_ratio]
+        if bad:
+            return "actuator", [f"{bad[0]['name']} tracks its target {bad[0]['ratio']:.1f}x worse"]
+        if (imu.get("gyro_peak") or 0) >= 3.0:
+            return "contact", [f"angular-rate peak {imu['gyro_peak']:.1f}x the reference (a shove)"]
+        return "unknown", ["no physical relation broke"]
+
+
+def physical_checks(obs: np.ndarray, schema: ChannelSchema, actions: np.ndarray | None,
+                    action_names: list[str] | None, dt: float, detection: int,
+                    onset: int) -> dict[str, Any]:  # fmt: skip
+    """The diagnosis' physical consistency checks over a log up to ``detection`` (adapter: the
+    checks live in :mod:`rapt.explain`; this is the one place that imports them)."""
+    from rapt.explain.evidence import physical_checks as checks
+
+    return checks(obs, schema.names, actions, action_names, dt, detection, onset)
+
+
+__all__ = ["CAUSES", "ChannelSubstitution", "ResponsePolicy", "SENSOR_ROLES", "SubstitutionConfig",
+           "envelope", "physical_checks"]  # fmt: skip
