@@ -277,6 +277,10 @@ try:  # explanation and diagnosis commands (saliency needs the train extra at ru
 except ImportError:  # pragma: no cover
     pass
 
+from rapt.cli.serve import register as _register_serve  # noqa: E402
+
+_register_serve(app)  # rapt serve: the monitor live on the robot's DDS bus
+
 from rapt.cli.bench import register as _register_bench  # noqa: E402
 
 _register_bench(app)

@@ -151,3 +151,8 @@ def play(
     typer.echo(f"{task}/{policy} fault={rec.fault}{onset_txt}: {fell}; wrote {len(files)} file(s)")
     for f in files[:10]:
         typer.echo(f"  {f}")
+
+
+from rapt.cli.serve import sim_serve  # noqa: E402
+
+app.command("serve")(sim_serve)  # the G1 on a DDS bus (rapt.sim.dds_bridge)
