@@ -147,8 +147,8 @@ class BatchMonitor:
             if act is not None:
                 act = np.where(bad[:, None], self._safe_act, act)
         t_before = self.state.t.copy()
-        scores, valid = self.scorer.step(obs, act, self.state, active=~bad)
-        overflow = ~self.scorer.last_finite & ~bad
+        scores, valid, finite = self.scorer.step(obs, act, self.state, active=~bad)
+        overflow = ~finite & ~bad
         if overflow.any():
             for i in np.flatnonzero(overflow):
                 reasons[i] = "obs out of numeric range: the network overflowed; state kept"
@@ -214,7 +214,7 @@ class Monitor:
     def _start_backend(self, backend: str) -> str:
         if backend not in BACKENDS:
             raise ConfigError(f"backend={backend!r}; choose one of {', '.join(BACKENDS)}")
-        checked = "numpy" if hasattr(self._batch.scorer, "net") else "onnxruntime"
+        checked = self._batch.scorer.runtime  # "numpy", or "onnxruntime" for an exported .onnx
         if backend == "auto":
             env = os.environ.get(BACKEND_ENV, "").strip().lower()
             if env not in ("", *BACKENDS):

@@ -14,6 +14,7 @@ Objectives, at step t with observation o_t and action a_t:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -21,6 +22,9 @@ from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
 from rapt.errors import DataError
 from rapt.monitor.runtime import NumpyNet, gaussian_nll
+
+if TYPE_CHECKING:
+    from rapt.model.config import ModelConfig
 
 
 @dataclass
@@ -42,17 +46,59 @@ class ScorerState:
         self.t[sel] = 0
 
 
-class Scorer:
-    """Normalisation + network + NLL for one checkpoint (numpy runtime)."""
+class StepScores(NamedTuple):
+    """What :meth:`ScoringBackend.step` returns for B streams."""
 
-    def __init__(self, ckpt: Checkpoint) -> None:
-        self.ckpt = ckpt
-        self._setup(ckpt.model, ckpt.dim_names, ckpt.action_names, ckpt.obs_norm.mean,
-                    ckpt.obs_norm.std, None if ckpt.act_norm is None else ckpt.act_norm.mean,
-                    None if ckpt.act_norm is None else ckpt.act_norm.std)
-        self.net = NumpyNet(ckpt.model, ckpt.weights)
+    scores: np.ndarray
+    """(B, D) float32 per-dimension NLL."""
+    valid: np.ndarray
+    """(B,) bool: the step was scored (a prediction existed) and committed."""
+    finite: np.ndarray
+    """(B,) bool: the network step was finite; False means it overflowed and the state was kept."""
 
-    def _setup(self, cfg, dim_names, action_names, mean, std, a_mean, a_std) -> None:
+
+@runtime_checkable
+class ScoringBackend(Protocol):
+    """What a monitor needs from a scorer: the normalisation, the state and one checked step.
+
+    :class:`Scorer` (numpy, from a checkpoint) and :class:`OnnxScorer` (onnxruntime, from an
+    exported model) implement it; the monitor chooses its backend from :attr:`runtime` and
+    :attr:`weights`, never from the class.
+    """
+
+    cfg: ModelConfig
+    dim_names: list[str]
+    action_names: list[str] | None
+    mean: np.ndarray
+    std: np.ndarray
+    a_mean: np.ndarray | None
+    a_std: np.ndarray | None
+    dynamics: bool
+    runtime: str
+    """Name of the checked step's runtime: ``numpy`` or ``onnxruntime``."""
+    weights: dict[str, np.ndarray] | None
+    """The checkpoint's weights (what a compiled backend packs), None when only a graph exists."""
+
+    @property
+    def obs_dim(self) -> int: ...
+
+    def init_state(self, batch: int) -> ScorerState: ...
+
+    def step(self, obs: np.ndarray, actions: np.ndarray | None, state: ScorerState,
+             active: np.ndarray | None = None) -> StepScores: ...  # fmt: skip
+
+    def score_episodes(self, episodes: Episodes, batch_size: int = 256) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]: ...  # noqa: E501
+
+    def check_layout(self, episodes: Episodes) -> None: ...
+
+
+class _NllScorer:
+    """Normalisation, state, NLL and offline scoring around a network step (:meth:`predict`)."""
+
+    runtime = ""
+    weights: dict[str, np.ndarray] | None = None
+
+    def __init__(self, cfg: ModelConfig, dim_names, action_names, mean, std, a_mean, a_std) -> None:
         self.cfg = cfg
         self.dim_names, self.action_names = list(dim_names), action_names
         self.mean, self.std = np.asarray(mean, np.float32), np.asarray(std, np.float32)
@@ -64,9 +110,7 @@ class Scorer:
 
     def predict(self, obs: np.ndarray, z: np.ndarray, actions: np.ndarray | None, h: np.ndarray):
         """Network step: normalised (mu, log_var) and the next state. ``z`` is ``obs`` normalised."""
-        if self.dynamics:
-            z = np.concatenate([z, (actions - self.a_mean) / self.a_std], axis=1)
-        return self.net.step(z.astype(np.float32), h)
+        raise NotImplementedError
 
     @property
     def obs_dim(self) -> int:
@@ -88,11 +132,12 @@ class Scorer:
         actions: np.ndarray | None,
         state: ScorerState,
         active: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
+    ) -> StepScores:
         """Score one step of B streams; updates ``state`` in place where ``active``.
 
         obs: (B, D) physical units; actions: (B, A) or None. Streams not ``active`` (bad input)
-        keep their state. Returns scores (B, D) float32 and valid (B,) bool.
+        keep their state, and so do streams whose network step overflowed (``finite`` False).
+        Returns :class:`StepScores`: scores (B, D) float32, valid (B,) bool, finite (B,) bool.
         """
         z = (obs - self.mean) / self.std
         mu, lv, h = self.predict(obs, z, actions, state.h)
@@ -110,8 +155,7 @@ class Scorer:
             state.pred_mu[sel], state.pred_lv[sel] = mu[sel], lv[sel]
             state.has_pred[sel] = True
         state.t[sel] += 1
-        self.last_finite = finite
-        return scores.astype(np.float32), valid & sel
+        return StepScores(scores.astype(np.float32), valid & sel, finite)
 
     def score_episodes(
         self, episodes: Episodes, batch_size: int = 256
@@ -133,7 +177,7 @@ class Scorer:
             scores = np.zeros_like(obs)
             valid = np.zeros((b, t_max), bool)
             for t in range(t_max):
-                scores[:, t], valid[:, t] = self.step(obs[:, t], None if act is None else act[:, t], state)
+                scores[:, t], valid[:, t], _ = self.step(obs[:, t], None if act is None else act[:, t], state)
             for k, i in enumerate(idx):
                 n = lengths[k]
                 out.append((scores[k, :n].copy(), episodes.obs[i], valid[k, :n].copy()))
@@ -160,8 +204,33 @@ class Scorer:
             )
 
 
-class OnnxScorer(Scorer):
-    """The same scores from an exported ONNX model run by onnxruntime."""
+
+class Scorer(_NllScorer):
+    """Normalisation + network + NLL for one checkpoint (numpy runtime)."""
+
+    runtime = "numpy"
+
+    def __init__(self, ckpt: Checkpoint) -> None:
+        act = ckpt.act_norm
+        super().__init__(ckpt.model, ckpt.dim_names, ckpt.action_names, ckpt.obs_norm.mean,
+                         ckpt.obs_norm.std, None if act is None else act.mean,
+                         None if act is None else act.std)  # fmt: skip
+        self.ckpt = ckpt
+        self.weights = ckpt.weights
+        self.net = NumpyNet(ckpt.model, ckpt.weights)
+
+    def predict(self, obs: np.ndarray, z: np.ndarray, actions: np.ndarray | None, h: np.ndarray):
+        """Network step: normalised (mu, log_var) and the next state. ``z`` is ``obs`` normalised."""
+        if self.dynamics:
+            z = np.concatenate([z, (actions - self.a_mean) / self.a_std], axis=1)
+        return self.net.step(z.astype(np.float32), h)
+
+
+class OnnxScorer(_NllScorer):
+    """The same scores from an exported ONNX model run by onnxruntime (a sibling of
+    :class:`Scorer`: there are no weights to fuse, the graph normalises inside)."""
+
+    runtime = "onnxruntime"
 
     def __init__(self, path, threads: int = 1) -> None:
         import onnxruntime as ort
@@ -170,9 +239,9 @@ class OnnxScorer(Scorer):
         from rapt.model.config import ModelConfig
 
         c = read_contract(path)
-        self.contract = c
-        self._setup(ModelConfig.from_dict(c["model"]), c["dim_names"], c["action_names"],
-                    c["obs_mean"], c["obs_std"], c["act_mean"], c["act_std"])
+        self.contract: dict[str, Any] = c
+        super().__init__(ModelConfig.from_dict(c["model"]), c["dim_names"], c["action_names"],
+                         c["obs_mean"], c["obs_std"], c["act_mean"], c["act_std"])  # fmt: skip
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
