@@ -68,7 +68,8 @@ class SubstitutionConfig:
     (too little is left measured to predict the rest from)."""
     expand: bool = True
     """Substitute the sibling channels of a flagged one: the other readings of the same joint, the
-    other axes of a vector sensor (the same device reports them)."""
+    other axes of a vector sensor and the other vector sensors of its group (one IMU reports the
+    gyro and the gravity direction)."""
     use_staleness: bool = True
     """Flag frozen channels with the calibration's staleness statistics (on the raw readings)."""
 
@@ -264,6 +265,8 @@ def _siblings(schema: ChannelSchema, allowed: np.ndarray) -> list[list[int]]:
                 sib.add(k)
             if c.role in VECTOR_ROLES and o.role == c.role:
                 sib.add(k)
+            if c.role in VECTOR_ROLES and o.role in VECTOR_ROLES and c.group and o.group == c.group:
+                sib.add(k)  # one device (an IMU's gyro and gravity estimate)
         out.append(sorted(sib))
     return out
 

@@ -1,0 +1,88 @@
+"""The ``substitute`` response in the loop of the G1: a frozen IMU is replaced for the policy."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from rapt.sim.safety import MonitorInTheLoop
+from rapt.sim.sensors import monitor_names, monitor_obs, read_true
+
+pytestmark = pytest.mark.slow
+
+
+class _Oracle:
+    """A stand-in forward-dynamics monitor that predicts the true next reading and never alarms:
+    the test isolates the loop (flagging, the policy input rebuilt from the prediction)."""
+
+    def __init__(self, sim, staleness):
+        self.sim, self.dim_names = sim, monitor_names("velocity")
+        d = len(self.dim_names)
+        self.calibration = SimpleNamespace(range_lo=np.full(d, -50.0), range_hi=np.full(d, 50.0),
+                                           staleness=staleness)  # fmt: skip
+        self.last = np.zeros(29)
+        self.seen: list[np.ndarray] = []
+
+    def reset(self):
+        self.last = np.zeros(29)
+        self.seen = []
+
+    def predict_next(self, out=None):
+        true = read_true(self.sim.g1, self.sim.data)
+        return monitor_obs(true, self.sim.policy.command.copy(), self.last)
+
+    def prediction_std(self, out=None):
+        return np.full(len(self.dim_names), 1e-3, np.float32)
+
+    def step(self, obs, action):
+        self.seen.append(np.array(obs))
+        self.last = np.asarray(action, float)
+        return SimpleNamespace(is_anomaly=False, triggered=())
+
+
+@pytest.fixture(scope="module")
+def staleness(walker):
+    from rapt.data import Episodes
+    from rapt.monitor.staleness import StalenessGuard
+
+    recs = [walker.run(s, 6.0) for s in (11, 12)]
+    eps = Episodes(obs=[r.obs for r in recs], dim_names=monitor_names("velocity"), dt=0.02)
+    return StalenessGuard().fit(eps).to_dict()
+
+
+def test_frozen_imu_is_substituted_and_the_walk_survives(walker, staleness):
+    """With the IMU frozen the plain walk falls within a second; substituting the IMU channels by a
+    (perfect) prediction keeps the robot up, and the policy and the monitor both see the
+    prediction instead of the frozen reading."""
+    plain = walker.run(7702, 6.0, fault="frozen_sensor", onset=100)
+    assert plain.meta["fault_params"]["target"] == "imu" and 0 <= plain.fall_step < 200
+    oracle = _Oracle(walker, staleness)
+    guard = MonitorInTheLoop(oracle, walker, response="substitute")
+    rec = walker.run(7702, 6.0, fault="frozen_sensor", onset=100, on_step=guard)
+    assert rec.fall_step < 0
+    assert 100 <= guard.first_substitution <= 106
+    imu = [guard.sub.dim_names.index(n) for n in ("base_ang_vel_x", "proj_grav_z")]
+    assert guard.sub.ever[imu].all() and not guard.sub.ever[9:].any()  # joints left alone
+    seen = np.array(oracle.seen)
+    frozen = rec.obs[guard.first_substitution :, imu]
+    assert np.ptp(frozen, axis=0).max() == 0.0  # the sensor really is stuck
+    live = np.ptp(seen[guard.first_substitution :, imu], axis=0)
+    assert live[0] > 0.1 and live[1] > 0.0  # gyro and gravity move again for policy and monitor
+    assert guard.escalation_step is None and guard.steps_substituted.sum() > 190
+
+
+def test_stand_and_stop_need_no_prediction(walker):
+    """The responses that do not substitute work with any monitor (no predict_next needed)."""
+
+    class _AlarmAt:
+        def reset(self):
+            self.t = 0
+
+        def step(self, obs, action):
+            self.t += 1
+            return SimpleNamespace(is_anomaly=self.t > 10)
+
+    guard = MonitorInTheLoop(_AlarmAt(), walker, response="stop")
+    assert len(walker.run(3, 1.0, on_step=guard).obs) == 10
