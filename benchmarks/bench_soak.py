@@ -37,7 +37,7 @@ def rss_mib() -> float:
 
 def tiny_checkpoint(out_dir: str) -> str:
     """Train and calibrate a tiny forward-dynamics monitor; returns its directory."""
-    from rapt.calibrate.apply import calibrate_checkpoint
+    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.data.synthetic import generate_oscillators
     from rapt.model import preset
     from rapt.train.config import TrainConfig

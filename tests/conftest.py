@@ -32,7 +32,7 @@ def test_set() -> Episodes:
 
 
 def _train(objective: str, nominal_train: Episodes, nominal_calib: Episodes, updates: int):
-    from rapt.calibrate.apply import calibrate_checkpoint
+    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.data import split_episodes
     from rapt.model import preset
     from rapt.train.config import TrainConfig

@@ -21,9 +21,10 @@ from typing import Any
 import numpy as np
 
 from rapt._atomic import atomic_path
+from rapt.calibrate.gates import Calibration
 from rapt.channels import ChannelSchema
 from rapt.data.normalize import Normalizer
-from rapt.errors import CheckpointError, ConfigError
+from rapt.errors import CheckpointError, ConfigError, NotFittedError
 from rapt.model.config import ModelConfig
 
 SCHEMA_VERSION = 1
@@ -59,8 +60,19 @@ class Checkpoint:
             channels.check_names(self.dim_names, where="checkpoint")
         return replace(self, channels=channels)
 
-    def with_calibration(self, calibration: dict[str, Any]) -> Checkpoint:
+    def with_calibration(self, calibration: Calibration | dict[str, Any]) -> Checkpoint:
+        if isinstance(calibration, Calibration):
+            calibration = calibration.to_dict()
         return replace(self, calibration=calibration)
+
+    def require_calibration(self, where: str | os.PathLike | None = None) -> Calibration:
+        """The typed calibration; a :class:`NotFittedError` that says how to calibrate if none."""
+        name = where if where is not None else "checkpoint"
+        if self.calibration is None:
+            raise NotFittedError(
+                f"{name}: checkpoint is not calibrated; run 'rapt calibrate {name} NOMINAL_DATA'"
+            )
+        return Calibration.from_dict(self.calibration, where=f"{name}/calibration.json")
 
     # ---------------------------------------------------------------- writing
     def save(self, path: str | os.PathLike) -> Path:

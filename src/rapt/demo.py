@@ -27,7 +27,7 @@ def _sim_data(out: Path, quick: bool):
 
 def run_demo(out: Path, synthetic: bool = False, quick: bool = False) -> dict:
     """Run the whole pipeline and print a results table; returns the metrics."""
-    from rapt.calibrate.apply import calibrate_checkpoint
+    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.data import split_episodes
     from rapt.evaluate.report import evaluate
     from rapt.model import parameter_count, preset

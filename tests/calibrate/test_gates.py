@@ -1,4 +1,4 @@
-"""Gate thresholds follow the paper's max + k sigma rule; target-FAR mode meets its target."""
+"""Envelope thresholds follow the paper's max + k sigma rule; target-FAR mode meets its target."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ def _traces(rng, n=50, t=200, d=4, scale=1.0):
 
 def test_thresholds_are_max_plus_k_sigma(rng):
     traces = _traces(rng)
-    cal = fit_calibration(traces, list("abcd"), GateConfig(warmup_steps=0))
+    cal = fit_calibration(traces, list("abcd"), GateConfig(mode="envelope", warmup_steps=0))
     s = np.concatenate([x[0] for x in traces])
     np.testing.assert_allclose(cal.local_thr, s.max(0) + 5 * s.std(0))
     m = s.mean(1)
@@ -23,7 +23,7 @@ def test_thresholds_are_max_plus_k_sigma(rng):
 
 
 def test_risk_is_one_at_the_threshold(rng):
-    cal = fit_calibration(_traces(rng), list("abcd"), GateConfig(warmup_steps=0))
+    cal = fit_calibration(_traces(rng), list("abcd"), GateConfig(mode="envelope", warmup_steps=0))
     scores = np.tile(cal.local_base, (1, 1))
     scores[0, 2] = cal.local_thr[2]
     local, _, _ = cal.risks(scores, np.zeros((1, 4)))
@@ -32,7 +32,7 @@ def test_risk_is_one_at_the_threshold(rng):
 
 def test_constant_dimension_does_not_make_the_range_gate_explode(rng):
     traces = [(s, np.c_[o[:, :3], np.zeros(len(o))], v) for s, o, v in _traces(rng)]
-    cal = fit_calibration(traces, list("abcd"))
+    cal = fit_calibration(traces, list("abcd"), GateConfig(mode="envelope"))
     _, _, rng_risk = cal.risks(np.zeros((1, 4)), np.array([[0, 0, 0, 0.01]]))
     assert rng_risk[0, 3] < 1.0
 

@@ -81,7 +81,7 @@ def assert_same_verdict(a, b, where: str) -> None:
     assert float(np.abs(a.scores - b.scores).max()) <= TOL, (where, a.scores, b.scores)
     close = lambda x, y: x == y or math.isclose(x, y, rel_tol=1e-4, abs_tol=1e-5)  # noqa: E731
     assert close(a.risk, b.risk), (where, a.risk, b.risk)
-    for g in ("local", "global", "range"):
+    for g in ("local", "global", "range", "cusum"):
         assert close(a.gates[g], b.gates[g]), (where, a.gates, b.gates)
 
 
@@ -91,7 +91,7 @@ def test_streamed_rollouts_match_the_numpy_backend(objective, variant):
     """Every step of long nominal and faulted rollouts: same scores (1e-4) and the same verdicts."""
     ckpt = random_checkpoint(objective, **VARIANTS[variant])
     fused, ref = monitors(ckpt)
-    worst, alarms = 0.0, 0
+    worst, alarms, cusum = 0.0, 0, 0.0
     for k, ep in enumerate(rollouts()):
         fused.reset()
         ref.reset()
@@ -101,12 +101,14 @@ def test_streamed_rollouts_match_the_numpy_backend(objective, variant):
             assert_same_verdict(a, b, f"{objective}/{variant} rollout {k} step {t}")
             worst = max(worst, float(np.abs(a.scores - b.scores).max()))
             alarms += b.is_anomaly
+            cusum = max(cusum, b.gates["cusum"])
     assert worst < TOL and alarms > 0  # the comparison covered alarms too
+    assert cusum > 0.1  # and the evidence-accumulation gate in action
 
 
 def test_persistence_latching_and_clear_match():
     """k-of-n persistence, latching and clear() run inside the kernel as in the numpy monitor."""
-    gates = GateConfig(warmup_steps=3, persistence_k=2, persistence_n=4, latch=True)
+    gates = GateConfig(mode="envelope", warmup_steps=3, persistence_k=2, persistence_n=4, latch=True)
     ckpt = random_checkpoint("forward_dynamics", gates)
     fused, ref = monitors(ckpt)
     ep = episodes(1, 8.0, "all", seed=8)[0]  # first alarm after the onset at 191

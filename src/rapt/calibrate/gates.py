@@ -1,50 +1,82 @@
-"""Calibrated gates (the paper's equation 2) plus the range gate, and their continuous risks.
+"""Calibrated gates and their continuous risks; the decision itself is :mod:`rapt.calibrate.rule`.
 
-Statistics, over every scored step of the nominal calibration episodes (after warm-up):
+Three ways to set the operating point (``GateConfig.mode``):
 
-* ``tau_max[i]``  maximum of the per-dimension NLL l_{t,i};  ``sigma[i]`` its standard deviation;
-  ``base[i]`` its median. Local threshold ``thr[i] = tau_max[i] + k_local * sigma[i]``.
-* ``tau_global``  maximum of the mean NLL over dimensions; ``sigma_global`` its standard
-  deviation; global threshold ``tau_global + k_global * sigma_global``.
-* Range gate: the per-dimension min/max of the raw observation, each side widened by
-  ``range_margin`` times the range, the range floored at ``range_min_width`` (physical units) so a
-  dimension that was constant during calibration does not alarm on tiny changes.
+* ``per_hour`` (default): a promised rate of false alarms per hour of nominal operation.
+  Per-dimension and global NLL tails are fitted by peaks over threshold (generalised Pareto), each
+  dimension's threshold put at the same per-step exceedance probability ``tail_p``; the common
+  scale of the single-step gates and the CUSUM's decision interval are then set from tail fits to
+  the block maxima of their streamed, k-of-n-persisted traces, so the number of dimensions, their
+  correlation, the control rate and the persistence rule are all accounted for. Half of the budget
+  goes to the single-step gates, half to the CUSUM (``cusum_share``). The achieved rate is measured
+  on held-out nominal episodes and reported with its Poisson upper bound
+  (:mod:`rapt.calibrate.per_hour`).
+* ``envelope``: the paper's rule, per-dimension ``tau_max + k_local sigma`` and global
+  ``tau_global + k_global sigma`` over the calibration steps (the benchmark's paper-faithful rows).
+* ``target_far``: the envelope, with its risk scaled so that a target fraction of held-out nominal
+  episodes alarms.
 
-Each gate's risk is 0 at the calibration median (or range centre) and 1.0 at its threshold; the
-verdict's risk is the largest of them divided by ``risk_scale`` (1 in envelope mode; in target-FAR
-mode chosen so that the requested fraction of held-out nominal episodes alarms).
+Range gate: the channel envelope declared in the checkpoint's :class:`rapt.channels.ChannelSchema`
+(joint limits, command ranges) where one is declared; elsewhere the observed per-dimension
+[min, max] widened by ``range_margin`` times the range (floored at ``range_min_width``).
+
+Each gate's risk is 0 at the calibration median (or range centre) and 1.0 at its boundary.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+import math
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
 import numpy as np
 
+from rapt.calibrate.rule import RuleParams, RuleState, decide
 from rapt.calibrate.stats import binomial_upper_bound
-from rapt.errors import ConfigError, DataError
+from rapt.errors import ConfigError, DataError, NotFittedError
 
-GATES = ("local", "global", "range")
+GATES = ("local", "global", "range", "cusum")
+MODES = ("per_hour", "envelope", "target_far")
 
 
 @dataclass(frozen=True)
 class GateConfig:
     """How thresholds are set from nominal data."""
 
+    mode: Literal["per_hour", "envelope", "target_far"] = "per_hour"
+    """``per_hour``: thresholds from tail models for a target false-alarm rate per hour.
+    ``envelope``: the paper's max + k sigma rule. ``target_far``: the envelope scaled so that a
+    target fraction of held-out nominal episodes raises an alarm."""
+    target_per_hour: float = 0.1
+    """``per_hour`` mode: promised false alarms per hour of nominal operation."""
+    use_cusum: bool = True
+    """``per_hour`` mode: add the evidence-accumulation (CUSUM) gate for persistent small faults."""
+    cusum_share: float = 0.5
+    """Fraction of the per-hour budget given to the CUSUM (the rest to the single-step gates)."""
+    cusum_drift: float = 0.5
+    """CUSUM allowance above the nominal mean of each channel's capped risk, in its std."""
+    tail_p: float = 1e-5
+    """Per-step exceedance probability at which each dimension's tail threshold is placed before
+    the common scale is fitted (equalises the dimensions)."""
+    tail_quantile: float = 0.98
+    """Quantile over which per-dimension excesses are fitted by the generalised Pareto model."""
+    block_s: float = 5.0
+    """Block length (s) of the block maxima whose tail sets the per-hour operating point."""
+    event_gap_s: float = 1.0
+    """Alarms closer than this (s) count as one alarm event in the reported rates."""
     k_local: float = 5.0
-    """Per-dimension margin in standard deviations above the calibration maximum."""
+    """``envelope``/``target_far``: per-dimension margin in standard deviations above the maximum."""
     k_global: float = 3.0
-    """Global margin in standard deviations above the calibration maximum of the mean NLL."""
+    """``envelope``/``target_far``: global margin in standard deviations above the maximum."""
     use_local: bool = True
     """Per-dimension gates (the paper's max aggregation); off leaves only the global mean gate
     (and the range gate), the ablation's "global mean" aggregation."""
     use_range: bool = True
     """Include the range gate on raw observations (the paper's hybrid detector)."""
     range_margin: float = 0.1
-    """Fraction of each dimension's nominal range added on both sides."""
+    """Fraction of each observed range added on both sides (channels without a declared envelope)."""
     range_min_width: float = 0.05
-    """Smallest range width in physical units (for dimensions constant during calibration)."""
+    """Smallest observed range width in physical units (for dimensions constant in calibration)."""
     warmup_steps: int = 5
     """Steps after reset during which the model gates are masked (recurrent state warming up)."""
     persistence_k: int = 1
@@ -53,19 +85,29 @@ class GateConfig:
     """Window of the k-of-n persistence rule (1: every step decides on its own)."""
     latch: bool = False
     """Once raised, the alarm stays until the monitor's ``clear()`` or ``reset()``."""
-    mode: Literal["envelope", "target_far"] = "envelope"
-    """``envelope``: the paper's max + k sigma rule. ``target_far``: additionally scale the risk
-    so that a target fraction of held-out nominal episodes raises an alarm."""
     target_far: float = 0.005
     """Episode-level false-alarm rate for ``target_far`` mode."""
     confidence: float = 0.95
-    """Confidence level of the reported upper bound on the false-alarm rate."""
+    """Confidence level of the reported upper bounds on false-alarm rates."""
 
     def __post_init__(self) -> None:
-        if self.mode not in ("envelope", "target_far"):
-            raise ConfigError(f"mode={self.mode!r}; choose 'envelope' or 'target_far'")
+        if self.mode not in MODES:
+            raise ConfigError(f"mode={self.mode!r}; choose one of {', '.join(MODES)}")
         if not 0.0 < self.target_far < 1.0:
             raise ConfigError(f"target_far={self.target_far}; must be in (0, 1), e.g. 0.005")
+        if not (self.target_per_hour > 0 and math.isfinite(self.target_per_hour)):
+            raise ConfigError(
+                f"target_per_hour={self.target_per_hour}; give a positive rate, e.g. 0.1 "
+                "(one false alarm in 10 hours)"
+            )
+        if not 0.0 < self.cusum_share < 1.0:
+            raise ConfigError(f"cusum_share={self.cusum_share}; must be in (0, 1), e.g. 0.5")
+        if not 0.0 < self.tail_p < 0.01:
+            raise ConfigError(f"tail_p={self.tail_p}; must be in (0, 0.01), e.g. 1e-5")
+        if not 0.5 <= self.tail_quantile < 1.0:
+            raise ConfigError(f"tail_quantile={self.tail_quantile}; must be in [0.5, 1), e.g. 0.98")
+        if self.block_s <= 0 or self.event_gap_s < 0 or self.cusum_drift < 0:
+            raise ConfigError("block_s must be > 0, event_gap_s and cusum_drift >= 0")
         if self.k_local < 0 or self.k_global < 0 or self.range_margin < 0:
             raise ConfigError("k_local, k_global and range_margin must be >= 0")
         if self.warmup_steps < 0:
@@ -75,6 +117,15 @@ class GateConfig:
                 f"persistence_k={self.persistence_k}, persistence_n={self.persistence_n}; "
                 "need 1 <= k <= n (k=n=1 turns persistence off)"
             )
+
+    @staticmethod
+    def from_dict(d: dict[str, Any], where: str = "calibration config") -> GateConfig:
+        """Build from a dict; unknown keys are refused (a typo must not pass silently)."""
+        known = {f.name for f in fields(GateConfig)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"{where}: unknown gate settings {unknown}; known: {sorted(known)}")
+        return GateConfig(**d)
 
 
 @dataclass
@@ -90,34 +141,89 @@ class Calibration:
     range_lo: np.ndarray
     range_hi: np.ndarray
     risk_scale: float = 1.0
+    """Scale of the model gates' risk (``per_hour`` and ``target_far`` modes)."""
     report: dict[str, Any] = field(default_factory=dict)
     staleness: dict[str, Any] | None = None
     """Longest nominal unchanged run per channel (:class:`rapt.monitor.staleness.StalenessGuard`)."""
+    range_scale: float | None = None
+    """Scale of the range gate's risk; None: the model gates' ``risk_scale`` (envelope modes).
+    ``per_hour`` calibrations set 1: a declared envelope is a physical limit."""
+    cusum_ref: np.ndarray | None = None
+    """(D+1,) CUSUM allowance per channel and for the global channel; None: no CUSUM gate."""
+    cusum_h: float = math.inf
+    """CUSUM decision interval (inf: no CUSUM gate)."""
+
+    # ------------------------------------------------------------------ the rule's parameters
+    def rule(self) -> RuleParams:
+        """The flat parameters every runtime's decision rule reads (scales folded in)."""
+        cfg = self.config
+        inf = np.full(len(self.dim_names), np.inf)
+        den = np.maximum(self.local_thr - self.local_base, 1e-12) * self.risk_scale
+        rscale = self.risk_scale if self.range_scale is None else self.range_scale
+        half = 0.5 * (self.range_hi - self.range_lo) * rscale
+        use_cusum = self.cusum_ref is not None and math.isfinite(self.cusum_h)
+        return RuleParams(
+            local_base=np.asarray(self.local_base, np.float64),
+            local_den=np.asarray(den if cfg.use_local else inf, np.float64),
+            global_base=float(self.global_base),
+            global_den=float(max(self.global_thr - self.global_base, 1e-12) * self.risk_scale),
+            range_centre=0.5 * (self.range_hi + self.range_lo),
+            range_half=np.asarray(half if cfg.use_range else inf, np.float64),
+            cusum_ref=np.asarray(self.cusum_ref if use_cusum else np.zeros(len(inf) + 1), np.float64),
+            cusum_h=float(self.cusum_h) if use_cusum else math.inf,
+            warmup=int(cfg.warmup_steps),
+            k=int(cfg.persistence_k),
+            n=int(cfg.persistence_n),
+            latch=bool(cfg.latch),
+        )
 
     def risks(self, scores: np.ndarray, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per-dimension local risk (..., D), global risk (...), per-dimension range risk (..., D)."""
-        local = (scores - self.local_base) / (self.local_thr - self.local_base)
-        glob = (scores.mean(axis=-1) - self.global_base) / (self.global_thr - self.global_base)
-        centre, half = 0.5 * (self.range_hi + self.range_lo), 0.5 * (self.range_hi - self.range_lo)
-        rng = np.abs(obs - centre) / half
-        if not self.config.use_range:
-            rng = np.zeros_like(rng)
-        if not self.config.use_local:
-            local = np.full_like(local, -np.inf)
+        """Single-step risks: per-dimension local (..., D), global (...), per-dimension range (..., D)."""
+        p = self.rule()
+        local = (scores - p.local_base) / p.local_den
+        glob = (scores.mean(axis=-1) - p.global_base) / p.global_den
+        rng = np.abs(obs - p.range_centre) / p.range_half
         return local, glob, rng
+
+    def stream(self, traces: list[Trace], latch: bool = False) -> list[dict[str, np.ndarray]]:
+        """Run the streaming rule over whole episodes, as the monitor would from a reset.
+
+        Returns one dict per episode with (T,) arrays ``risk`` (after persistence) and the
+        per-gate ``local``, ``global``, ``range``, ``cusum``. All episodes step together (padded),
+        so this costs T vectorised steps, not T x episodes. ``latch`` False (default) reports the
+        unlatched risk, from which alarm events are counted.
+        """
+        if not traces:
+            return []
+        p = self.rule()
+        if not latch and p.latch:
+            from dataclasses import replace
+
+            p = replace(p, latch=False)
+        n_ep, d = len(traces), p.dim
+        lengths = np.array([t[0].shape[0] for t in traces])
+        t_max = int(lengths.max())
+        sc = np.zeros((n_ep, t_max, d))
+        ob = np.tile(p.range_centre, (n_ep, t_max, 1))
+        va = np.zeros((n_ep, t_max), bool)
+        for i, (s, o, v) in enumerate(traces):
+            sc[i, : len(s)], ob[i, : len(o)], va[i, : len(v)] = s, o, v
+        va[:, : p.warmup] = False
+        state = RuleState.zeros(n_ep, p)
+        out = {k: np.zeros((n_ep, t_max)) for k in ("risk", *GATES)}
+        bad = np.zeros(n_ep, bool)
+        for t in range(t_max):
+            dec = decide(p, state, sc[:, t], ob[:, t], va[:, t], bad, np.full(n_ep, t))
+            out["risk"][:, t], out["local"][:, t], out["global"][:, t] = dec.risk, dec.local, dec.global_
+            out["range"][:, t], out["cusum"][:, t] = dec.range_, dec.cusum
+        return [{k: v[i, : lengths[i]] for k, v in out.items()} for i in range(n_ep)]
 
     def episode_risk(self, scores: np.ndarray, obs: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """The streaming monitor's risk per step (T,) of one episode run from a reset.
 
-        Model gates count only on ``valid`` steps after warm-up; the k-of-n rule is applied, so
-        the episode alarms exactly where this exceeds 1.0 (latching only keeps it raised).
+        The episode alarms exactly where this exceeds 1.0 (latching only keeps it raised).
         """
-        valid = np.asarray(valid, bool).copy()
-        valid[: self.config.warmup_steps] = False
-        local, glob, rng = self.risks(scores, obs)
-        model = np.where(valid, np.maximum(local.max(axis=-1), glob), -np.inf)
-        return persistent(np.maximum(model, rng.max(axis=-1)) / self.risk_scale,
-                          self.config.persistence_k, self.config.persistence_n)
+        return self.stream([(scores, obs, np.asarray(valid, bool))])[0]["risk"]
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -130,26 +236,42 @@ class Calibration:
             "range_lo": self.range_lo.tolist(),
             "range_hi": self.range_hi.tolist(),
             "risk_scale": self.risk_scale,
+            "range_scale": self.range_scale,
+            "cusum_ref": None if self.cusum_ref is None else self.cusum_ref.tolist(),
+            "cusum_h": self.cusum_h if math.isfinite(self.cusum_h) else None,
             "report": self.report,
             "staleness": self.staleness,
         }
 
     @staticmethod
-    def from_dict(d: dict[str, Any]) -> Calibration:
+    def from_dict(d: dict[str, Any] | None, where: str = "calibration.json") -> Calibration:
+        """Rebuild from :meth:`to_dict`'s output (older files without the newer keys load too)."""
+        if d is None:
+            raise NotFittedError(f"{where}: the checkpoint is not calibrated; run 'rapt calibrate'")
+        known = {f.name for f in fields(Calibration)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"{where}: unknown keys {unknown}; re-run 'rapt calibrate'")
         arr = lambda k: np.asarray(d[k], dtype=np.float64)  # noqa: E731
-        return Calibration(
-            config=GateConfig(**d["config"]),
-            dim_names=list(d["dim_names"]),
-            local_thr=arr("local_thr"),
-            local_base=arr("local_base"),
-            global_thr=float(d["global_thr"]),
-            global_base=float(d["global_base"]),
-            range_lo=arr("range_lo"),
-            range_hi=arr("range_hi"),
-            risk_scale=float(d.get("risk_scale", 1.0)),
-            report=dict(d.get("report", {})),
-            staleness=d.get("staleness"),
-        )
+        try:
+            return Calibration(
+                config=GateConfig.from_dict(d["config"], where=f"{where}: config"),
+                dim_names=list(d["dim_names"]),
+                local_thr=arr("local_thr"),
+                local_base=arr("local_base"),
+                global_thr=float(d["global_thr"]),
+                global_base=float(d["global_base"]),
+                range_lo=arr("range_lo"),
+                range_hi=arr("range_hi"),
+                risk_scale=float(d.get("risk_scale", 1.0)),
+                report=dict(d.get("report", {})),
+                staleness=d.get("staleness"),
+                range_scale=None if d.get("range_scale") is None else float(d["range_scale"]),
+                cusum_ref=None if d.get("cusum_ref") is None else arr("cusum_ref"),
+                cusum_h=math.inf if d.get("cusum_h") is None else float(d["cusum_h"]),
+            )
+        except KeyError as exc:
+            raise ConfigError(f"{where}: missing key {exc}; re-run 'rapt calibrate'") from exc
 
 
 def persistent(risk: np.ndarray, k: int, n: int) -> np.ndarray:
@@ -182,20 +304,37 @@ def _scored_steps(traces: list[Trace], warmup: int) -> tuple[np.ndarray, np.ndar
 
 
 def range_bounds(
-    obs: np.ndarray, range_margin: float = 0.1, range_min_width: float = 0.05
+    obs: np.ndarray,
+    range_margin: float = 0.1,
+    range_min_width: float = 0.05,
+    envelope: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Range-gate bounds (lo, hi), each (D,) float64, from nominal raw observations (N, D).
+    """Range-gate bounds (lo, hi), each (D,) float64.
 
-    The per-dimension [min, max] widened by ``range_margin`` times the range on each side, the
-    range first floored at ``range_min_width`` (physical units) so a dimension that was constant
-    during calibration does not alarm on tiny changes.
+    Where ``envelope`` (declared (lo, hi), NaN where undeclared) gives a limit, it is used as it
+    is. Elsewhere, from nominal raw observations (N, D): the per-dimension [min, max] widened by
+    ``range_margin`` times the range on each side, the range first floored at ``range_min_width``
+    (physical units) so a dimension that was constant during calibration does not alarm on tiny
+    changes.
     """
     obs = np.asarray(obs, dtype=np.float64)
     lo, hi = obs.min(axis=0), obs.max(axis=0)
     width = np.maximum(hi - lo, range_min_width)
     centre = 0.5 * (hi + lo)
     half = 0.5 * width * (1.0 + 2.0 * range_margin)
-    return centre - half, centre + half
+    lo, hi = centre - half, centre + half
+    if envelope is not None:
+        d_lo, d_hi = (np.asarray(e, np.float64) for e in envelope)
+        declared = np.isfinite(d_lo) & np.isfinite(d_hi)
+        lo, hi = np.where(declared, d_lo, lo), np.where(declared, d_hi, hi)
+    return lo, hi
+
+
+def declared_mask(envelope: tuple[np.ndarray, np.ndarray] | None, d: int) -> np.ndarray:
+    """(D,) bool: the channels whose range bounds come from a declared envelope."""
+    if envelope is None:
+        return np.zeros(d, bool)
+    return np.isfinite(np.asarray(envelope[0], float)) & np.isfinite(np.asarray(envelope[1], float))
 
 
 def fit_calibration(
@@ -203,21 +342,31 @@ def fit_calibration(
     dim_names: list[str],
     config: GateConfig | None = None,
     holdout: list[Trace] | None = None,
+    envelope: tuple[np.ndarray, np.ndarray] | None = None,
+    dt: float = 0.02,
 ) -> Calibration:
-    """Fit thresholds on nominal ``traces``; target-FAR mode picks the scale on ``holdout``.
+    """Fit thresholds on nominal ``traces``; ``holdout`` episodes choose (target-FAR) or check
+    (per-hour) the operating point.
 
-    Without ``holdout`` the scale is chosen on ``traces`` themselves; the report says so.
+    Args:
+        envelope: declared channel limits (lo, hi), NaN where undeclared
+            (:meth:`rapt.channels.ChannelSchema.envelope`); None: observed ranges everywhere.
+        dt: control period (s), for per-hour rates.
     """
     cfg = config or GateConfig()
     if not traces:
         raise DataError("calibration needs at least one nominal episode")
+    if cfg.mode == "per_hour":
+        from rapt.calibrate.per_hour import fit_per_hour
+
+        return fit_per_hour(traces, dim_names, cfg, holdout=holdout, envelope=envelope, dt=dt)
     scores, obs = _scored_steps(traces, cfg.warmup_steps)
     tau, sigma = scores.max(axis=0), scores.std(axis=0)
     base = np.median(scores, axis=0)
     mean = scores.mean(axis=1)
     g_tau, g_sigma, g_base = float(mean.max()), float(mean.std()), float(np.median(mean))
     eps = 1e-6
-    range_lo, range_hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width)
+    range_lo, range_hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope)
     calib = Calibration(
         config=cfg,
         dim_names=list(dim_names),
@@ -229,16 +378,18 @@ def fit_calibration(
         range_hi=range_hi,
     )
     calib.report = {
+        "mode": cfg.mode,
         "n_episodes": len(traces),
         "n_steps": int(scores.shape[0]),
         "tau_max": tau.tolist(),
         "sigma": sigma.tolist(),
         "tau_global": g_tau,
         "sigma_global": g_sigma,
+        "range_declared": int(declared_mask(envelope, len(dim_names)).sum()),
     }
     if cfg.mode == "target_far":
         pool = holdout if holdout else traces
-        peaks = np.sort([calib.episode_risk(*t).max() for t in pool])[::-1]
+        peaks = np.sort([r["risk"].max() for r in calib.stream(pool)])[::-1]
         n = len(peaks)
         allowed = int(np.floor(cfg.target_far * n))
         scale = float(max(peaks[min(allowed, n - 1)], 1e-6))

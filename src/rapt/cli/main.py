@@ -22,12 +22,14 @@ class Objective(str, Enum):
 
 
 class Mode(str, Enum):
+    per_hour = "per_hour"
     envelope = "envelope"
     target_far = "target_far"
 
 
 def _gate_config(mode: Mode, target_far: float, k_local: float, k_global: float, use_range: bool,
-                 warmup: int, persistence: str, latch: bool):
+                 warmup: int, persistence: str, latch: bool, target_per_hour: float = 0.1,
+                 cusum: bool = True):  # fmt: skip
     from rapt.calibrate import GateConfig
     from rapt.errors import ConfigError
 
@@ -37,7 +39,36 @@ def _gate_config(mode: Mode, target_far: float, k_local: float, k_global: float,
         raise ConfigError(f"--persistence {persistence!r}; write K/N, e.g. 3/5 (1/1 is off)") from None
     return GateConfig(k_local=k_local, k_global=k_global, use_range=use_range, mode=mode.value,
                       target_far=target_far, warmup_steps=warmup, persistence_k=k,
-                      persistence_n=n, latch=latch)
+                      persistence_n=n, latch=latch, target_per_hour=target_per_hour,
+                      use_cusum=cusum)  # fmt: skip
+
+
+def print_calibration(rep: dict, where: object) -> None:
+    """The calibration's headline: data used, the promised rate and what held-out data showed."""
+    console.print(f"calibrated on {rep['n_episodes']} episodes ({rep['seconds']:.0f} s, "
+                  f"{rep['n_steps']} scored steps) -> {where}")
+    if rep.get("mode") == "per_hour" or "adaptation" in rep:
+        if "adaptation" in rep:
+            a = rep["adaptation"]
+            console.print(f"adapted on {a['minutes']:.1f} min of deployment data: {a['inflated_dims']}"
+                          f" dimension(s) inflated, largest x{a['max_inflation']:.2f}")
+        line = f"target {rep['target_per_hour']:g} false alarms per hour"
+        if "achieved_per_hour" in rep:
+            line += (f"; held-out nominal: {rep['holdout_alarm_events']} alarm event(s) in "
+                     f"{rep['holdout_hours']:.2f} h = {rep['achieved_per_hour']:.2f}/h, "
+                     f"{rep['per_hour_confidence']:.0%} upper bound {rep['per_hour_upper_bound']:.2f}/h")
+        console.print(line)
+        console.print(f"showing {rep['target_per_hour']:g}/h at {rep.get('per_hour_confidence', 0.95):.0%}"
+                      f" confidence needs about {rep['hours_needed']:.0f} h of held-out nominal "
+                      "operation without an alarm")
+        for note in rep.get("notes", []):
+            console.print(f"[yellow]note:[/] {note}")
+    if "achieved_far" in rep:
+        console.print(f"episode false-alarm rate {rep['achieved_far']:.4f} on {rep['far_episodes']} "
+                      f"held-out episodes; {rep['far_confidence']:.0%} upper bound "
+                      f"{rep['far_upper_bound']:.4f}")
+    if "warning" in rep:
+        console.print(f"[yellow]warning:[/] {rep['warning']}")
 
 
 @app.command()
@@ -65,7 +96,7 @@ def train(
     calibrate: bool = typer.Option(True, help="Calibrate on the held-out calibration split."),
 ) -> None:
     """Train a monitor on nominal episodes; splits train / validation / calibration by episode."""
-    from rapt.calibrate.apply import calibrate_checkpoint
+    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.data import split_episodes
     from rapt.model import parameter_count
     from rapt.model import preset as make_preset
@@ -102,8 +133,19 @@ def train(
 def calibrate_cmd(
     checkpoint: Path = typer.Argument(..., help="Checkpoint directory."),
     nominal: Path = typer.Argument(..., help="Verified nominal episodes (sim batch or real logs)."),
-    mode: Mode = typer.Option(Mode.envelope, help="envelope: max + k*sigma; target_far: also "
-                              "set the operating point for a target episode false-alarm rate."),
+    mode: Mode = typer.Option(Mode.per_hour, help="per_hour: tail models for a target false-alarm "
+                              "rate per hour; envelope: the paper's max + k*sigma; target_far: the "
+                              "envelope scaled for a target episode false-alarm rate."),
+    target_per_hour: float = typer.Option(0.1, help="per_hour mode: false alarms per hour of "
+                                          "nominal operation (0.1: one in 10 hours)."),
+    cusum: bool = typer.Option(True, "--cusum/--no-cusum", help="per_hour mode: the evidence-"
+                               "accumulation gate for persistent small faults."),
+    adapt: bool = typer.Option(False, "--adapt", help="NOMINAL is deployment data: adapt the "
+                               "existing calibration's score scale per dimension instead of "
+                               "refitting (minutes of data are enough)."),
+    declared_envelope: bool = typer.Option(True, "--declared-envelope/--observed-range",
+                                           help="Range gate from the checkpoint's declared "
+                                           "channel envelope where there is one."),
     target_far: float = typer.Option(0.005, help="Episode false-alarm rate for target_far mode."),
     k_local: float = typer.Option(5.0, help="Per-dimension margin in sigmas."),
     k_global: float = typer.Option(3.0, help="Global margin in sigmas."),
@@ -121,33 +163,34 @@ def calibrate_cmd(
     end: float | None = typer.Option(None, help="With --from-logs: seconds from the log start."),
 ) -> None:
     """Refit the gate thresholds on nominal data without retraining."""
-    cfg = _gate_config(mode, target_far, k_local, k_global, use_range, warmup, persistence, latch)
+    cfg = _gate_config(mode, target_far, k_local, k_global, use_range, warmup, persistence, latch,
+                       target_per_hour, cusum)  # fmt: skip
     if from_logs:
         from rapt.cli.robot import run_calibrate_logs
 
+        if adapt or not declared_envelope:
+            from rapt.errors import ConfigError
+
+            raise ConfigError("--adapt and --observed-range apply to episode files; for robot logs "
+                              "use 'rapt calibrate-logs'")
         return run_calibrate_logs(checkpoint, [nominal], mapping, cfg, out=out, start=start, end=end)
     if mapping is not None or start is not None or end is not None:
         from rapt.errors import ConfigError
 
         raise ConfigError("--mapping, --start and --end read robot logs; add --from-logs (NOMINAL "
                           "is then an MCAP / bag / CSV log) or leave them out for episode files")
-    from rapt.calibrate.apply import calibrate_checkpoint
     from rapt.checkpoint import Checkpoint
     from rapt.data import Episodes
+    from rapt.monitor.calibrate import adapt_checkpoint, calibrate_checkpoint
 
     ckpt = Checkpoint.load(checkpoint)
     eps = Episodes.load(nominal)
-    ckpt, cal = calibrate_checkpoint(ckpt, eps, cfg)
+    if adapt:
+        ckpt, cal = adapt_checkpoint(ckpt, eps)
+    else:
+        ckpt, cal = calibrate_checkpoint(ckpt, eps, cfg, declared_envelope=declared_envelope)
     ckpt.save(out or checkpoint)
-    rep = cal.report
-    console.print(f"calibrated on {rep['n_episodes']} episodes ({rep['seconds']:.0f} s, "
-                  f"{rep['n_steps']} scored steps) -> {out or checkpoint}")
-    if "achieved_far" in rep:
-        console.print(f"episode false-alarm rate {rep['achieved_far']:.4f} on {rep['far_episodes']} "
-                      f"held-out episodes; {rep['far_confidence']:.0%} upper bound "
-                      f"{rep['far_upper_bound']:.4f}")
-        if "warning" in rep:
-            console.print(f"[yellow]warning:[/] {rep['warning']}")
+    print_calibration(cal.report, out or checkpoint)
 
 
 @app.command()
@@ -196,10 +239,25 @@ def info(checkpoint: Path = typer.Argument(..., help="Checkpoint directory.")) -
         console.print("calibration: [yellow]none[/] (run 'rapt calibrate')")
     else:
         c = ck.calibration
-        console.print(f"calibration: {c['config']['mode']} on {c['report']['n_episodes']} episodes, "
-                      f"k_local {c['config']['k_local']}, k_global {c['config']['k_global']}, "
-                      f"range {'on' if c['config']['use_range'] else 'off'}, risk scale "
-                      f"{c['risk_scale']:.3f}")
+        cfg, rep = c["config"], c["report"]
+        if cfg["mode"] == "per_hour":
+            gates = "local, global" + (", range" if cfg["use_range"] else "") + (
+                ", cusum" if c.get("cusum_ref") is not None else "")
+            line = (f"calibration: per_hour, target {cfg['target_per_hour']:g} false alarms/h on "
+                    f"{rep['n_episodes']} episodes; gates {gates}")
+            if "per_hour_upper_bound" in rep:
+                line += (f"; held-out {rep['achieved_per_hour']:.2f}/h (upper bound "
+                         f"{rep['per_hour_upper_bound']:.2f}/h over {rep['holdout_hours']:.1f} h)")
+            console.print(line)
+        else:
+            console.print(f"calibration: {cfg['mode']} on {rep['n_episodes']} episodes, "
+                          f"k_local {cfg['k_local']}, k_global {cfg['k_global']}, "
+                          f"range {'on' if cfg['use_range'] else 'off'}, risk scale "
+                          f"{c['risk_scale']:.3f}")
+    if ck.channels is not None:
+        declared = sum(1 for x in ck.channels.channels if x.has_envelope)
+        console.print(f"channels: {ck.channels.source}, {declared} of {len(ck.channels)} with a "
+                      "declared envelope")
 
 
 @app.command()

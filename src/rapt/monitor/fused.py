@@ -47,10 +47,11 @@ _FLOAT32 = np.dtype(np.float32)
 
 # meta (int64) layout
 (M_D, M_A, M_I, M_E, M_L, M_NB, M_REC, M_RES, M_DYN, M_PROB, M_WARM, M_K, M_N, M_LATCH,
- M_RANGE, M_LOCAL) = range(16)  # fmt: skip
-N_META = 16
-# cal (float64) scalars, then base (D), den (D), centre (D), half (D)
-C_GBASE, C_GDEN, C_SCALE = range(3)
+ M_RANGE, M_LOCAL, M_CUSUM) = range(17)  # fmt: skip
+N_META = 17
+# cal (float64): the rule's parameters (rapt.calibrate.rule.RuleParams, every scale folded in):
+# scalars, then base (D), den (D), centre (D), half (D), cusum_ref (D+1)
+C_GBASE, C_GDEN, C_CUSUM_H = range(3)
 N_CAL = 3
 
 
@@ -258,13 +259,13 @@ def _load(src, dst):
 _VEC_IN = types.Array(types.float32, 1, "A", readonly=True)
 _C = lambda dt: types.Array(dt, 1, "C")  # noqa: E731
 _STEP_SIG = (_VEC_IN, _VEC_IN, _F32, _F32, _C(types.int64), _C(types.float64), _F32, _F32, _F32,
-             _C(types.boolean), _C(types.int64), _C(types.float64), _C(types.boolean), _F32, _F32,
-             _C(types.int64))  # fmt: skip
+             _C(types.boolean), _C(types.int64), _C(types.float64), _C(types.boolean),
+             _C(types.float64), _F32, _F32, _C(types.int64))  # fmt: skip
 
 
 @njit([_STEP_SIG], **_JIT)
 def fused_step(xo, xa, wf, pf, meta, cal, h, pred_mu, pred_lv, has_pred, t, ring, latched,
-               sc, scores, fired):  # fmt: skip
+               cus, sc, scores, fired):  # fmt: skip
     """One monitor step on the raw observation ``xo`` (D,) and action ``xa`` (A,).
 
     State (h (E,), pred_mu/pred_lv (D,), has_pred (1,), t (1,), ring (n,), latched (1,)) is
@@ -277,9 +278,9 @@ def fused_step(xo, xa, wf, pf, meta, cal, h, pred_mu, pred_lv, has_pred, t, ring
     n_blocks, recurrent, residual, dyn = meta[M_NB], meta[M_REC], meta[M_RES], meta[M_DYN]
     t_before = t[0]
     if xo.shape[0] != d or (dyn and xa.shape[0] != na) or not _finite(xo):
-        return False, True, False, t_before, 0.0, 0.0, 0.0, np.inf, 0
+        return False, True, False, t_before, 0.0, 0.0, 0.0, 0.0, np.inf, 0
     if dyn and not _finite(xa):
-        return False, True, False, t_before, 0.0, 0.0, 0.0, np.inf, 0
+        return False, True, False, t_before, 0.0, 0.0, 0.0, 0.0, np.inf, 0
     # scratch views
     x = sc[0:ni]
     o = _aligned(ni)
@@ -377,7 +378,7 @@ def fused_step(xo, xa, wf, pf, meta, cal, h, pred_mu, pred_lv, has_pred, t, ring
     if recurrent:
         ok = ok and _finite(hn)
     if not ok:
-        return False, True, False, t_before, 0.0, 0.0, 0.0, np.inf, 0
+        return False, True, False, t_before, 0.0, 0.0, 0.0, 0.0, np.inf, 0
 
     # commit
     valid = (has_pred[0] or not dyn) and t_before >= meta[M_WARM]
@@ -391,35 +392,47 @@ def fused_step(xo, xa, wf, pf, meta, cal, h, pred_mu, pred_lv, has_pred, t, ring
         has_pred[0] = True
     t[0] = t_before + 1
 
-    # gates: (score - base) / (thr - base), mean score likewise, |obs - centre| / half
-    g_base, g_den, scale = cal[C_GBASE], cal[C_GDEN], cal[C_SCALE]
+    # the decision rule, transcribed from rapt.calibrate.rule.decide (checked by the parity suite)
+    g_base, g_den, c_h = cal[C_GBASE], cal[C_GDEN], cal[C_CUSUM_H]
     base = cal[N_CAL : N_CAL + d]
     den = cal[N_CAL + d : N_CAL + 2 * d]
     centre = cal[N_CAL + 2 * d : N_CAL + 3 * d]
     halfw = cal[N_CAL + 3 * d : N_CAL + 4 * d]
-    use_range = meta[M_RANGE]
-    use_local = meta[M_LOCAL]
+    cref = cal[N_CAL + 4 * d : N_CAL + 5 * d + 1]
+    use_cusum = meta[M_CUSUM]
     l_max = -np.inf
-    r_max = 0.0 if not use_range else -np.inf
+    r_max = -np.inf
+    c_max = 0.0
     s = 0.0
+    for i in range(d):
+        s += np.float64(scores[i])
+    glob = (s / d - g_base) / g_den
+    if use_cusum and valid:
+        cg = cus[d] + min(glob, 1.0) - cref[d]
+        cus[d] = cg if cg > 0.0 else 0.0
+    if use_cusum:
+        c_max = cus[d] / c_h
     n_fired = 0
     for i in range(d):
-        sv = np.float64(scores[i])
-        s += sv
-        loc = (sv - base[i]) / den[i] if use_local else -np.inf
+        loc = (np.float64(scores[i]) - base[i]) / den[i]
         l_max = max(l_max, loc)
-        rg = 0.0
-        if use_range:
-            rg = abs(np.float64(xo[i]) - centre[i]) / halfw[i]
-            r_max = max(r_max, rg)
-        if rg / scale > 1.0 or (valid and loc / scale > 1.0):
+        rg = abs(np.float64(xo[i]) - centre[i]) / halfw[i]
+        r_max = max(r_max, rg)
+        cr = 0.0
+        if use_cusum:
+            if valid:
+                ci = cus[i] + min(loc, 1.0) - cref[i]
+                cus[i] = ci if ci > 0.0 else 0.0
+            cr = cus[i] / c_h
+            c_max = max(c_max, cr)
+        if rg > 1.0 or cr > 1.0 or (valid and loc > 1.0):
             fired[n_fired] = i
             n_fired += 1
-    glob = (s / d - g_base) / g_den
-    l_risk = l_max / scale if valid else 0.0
-    g_risk = glob / scale if valid else 0.0
-    r_risk = r_max / scale
-    risk = max(max(l_risk, g_risk), r_risk)
+    l_risk = l_max if valid else 0.0
+    g_risk = glob if valid else 0.0
+    risk = max(max(l_risk, g_risk), r_max)
+    if use_cusum:
+        risk = max(risk, c_max)
     n_win = meta[M_N]
     if n_win > 1:  # k-of-n persistence: the k-th largest risk of the last n steps
         ring[t_before % n_win] = risk
@@ -432,7 +445,7 @@ def fused_step(xo, xa, wf, pf, meta, cal, h, pred_mu, pred_lv, has_pred, t, ring
     if meta[M_LATCH] and alarm:
         latched[0] = True
     warm = t_before < meta[M_WARM]
-    return True, alarm, warm, t_before, l_risk, g_risk, r_risk, risk, n_fired
+    return True, alarm, warm, t_before, l_risk, g_risk, r_max, c_max, risk, n_fired
 
 
 # ---------------------------------------------------------------------------------------------
@@ -483,14 +496,15 @@ def scratch_size(cfg: ModelConfig) -> int:
 
 
 class FusedStep:
-    """The fused step of one monitor: packed weights, calibration and views of its state.
+    """The fused step of one monitor: packed weights, the decision rule and views of its state.
 
-    ``state`` (a :class:`rapt.monitor.scorer.ScorerState` of one stream), ``ring`` (1, n) and
-    ``latched`` (1,) are the :class:`~rapt.monitor.monitor.BatchMonitor`'s own arrays, updated in
-    place, so ``reset()``, ``clear()`` and the checked numpy step see the same state.
+    ``state`` (a :class:`rapt.monitor.scorer.ScorerState` of one stream) and ``rule_state`` (the
+    :class:`rapt.calibrate.rule.RuleState` of one stream) are the
+    :class:`~rapt.monitor.monitor.BatchMonitor`'s own public state, updated in place, so
+    ``reset()``, ``clear()`` and the checked numpy step see the same state.
     """
 
-    def __init__(self, scorer, calibration, state, ring: np.ndarray, latched: np.ndarray) -> None:
+    def __init__(self, scorer, rule, state, rule_state) -> None:
         cfg = scorer.cfg
         net = getattr(scorer, "net", None)
         weights = getattr(getattr(scorer, "ckpt", None), "weights", None)
@@ -507,19 +521,16 @@ class FusedStep:
         self.wf = wf
         self.pf = np.ascontiguousarray(np.concatenate([*(np.asarray(v, np.float32) for v in norm),
                                                        small]), np.float32)  # fmt: skip
-        gc = calibration.config
         meta = np.zeros(N_META, np.int64)
         meta[[M_D, M_A, M_I, M_E, M_L]] = d, na, cfg.input_dim, cfg.embed_dim, cfg.latent_dim
         meta[[M_NB, M_REC, M_RES]] = cfg.n_blocks, cfg.recurrent, cfg.residual
-        meta[[M_DYN, M_PROB]] = scorer.dynamics, getattr(cfg, "probabilistic", True)
-        meta[[M_WARM, M_K, M_N]] = gc.warmup_steps, gc.persistence_k, gc.persistence_n
-        meta[[M_LATCH, M_RANGE, M_LOCAL]] = gc.latch, gc.use_range, getattr(gc, "use_local", True)
+        meta[[M_DYN, M_PROB]] = scorer.dynamics, cfg.probabilistic
+        meta[[M_WARM, M_K, M_N]] = rule.warmup, rule.k, rule.n
+        meta[[M_LATCH, M_RANGE, M_LOCAL, M_CUSUM]] = rule.latch, 1, 1, rule.use_cusum
         self.meta = meta
-        c = calibration
-        lo, hi = np.asarray(c.range_lo, np.float64), np.asarray(c.range_hi, np.float64)
         self.cal = np.concatenate([
-            [c.global_base, c.global_thr - c.global_base, c.risk_scale],
-            c.local_base, c.local_thr - c.local_base, 0.5 * (hi + lo), 0.5 * (hi - lo),
+            [rule.global_base, rule.global_den, rule.cusum_h if rule.use_cusum else 1.0],
+            rule.local_base, rule.local_den, rule.range_centre, rule.range_half, rule.cusum_ref,
         ]).astype(np.float64)  # fmt: skip
         self.sc = aligned_empty(scratch_size(cfg))
         self.sc[:] = 0.0
@@ -528,8 +539,9 @@ class FusedStep:
         self.scores = np.zeros(d, np.float32)
         self.fired = np.zeros(d, np.int64)
         # one stream: row 0 of the BatchMonitor's arrays, as views (updated in place)
+        rs = rule_state
         self.state_arrays = (state.h[0], state.pred_mu[0], state.pred_lv[0], state.has_pred[0:1],
-                             state.t[0:1], ring[0], latched[0:1])  # fmt: skip
+                             state.t[0:1], rs.ring[0], rs.latched[0:1], rs.cusum[0])  # fmt: skip
         self._rest = self._kernel_rest(self.state_arrays)
         self._warm_up()
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rapt.calibrate.gates import Calibration
+from rapt.calibrate.rule import RuleState, decide, fired_dims
 from rapt.checkpoint import Checkpoint
 from rapt.errors import ConfigError, NotFittedError
 from rapt.monitor.scorer import Scorer
@@ -42,6 +43,7 @@ class BatchVerdict:
     local: np.ndarray  # (N,) gate risks
     global_: np.ndarray
     range_: np.ndarray
+    cusum: np.ndarray
     scores: np.ndarray  # (N, D)
     warmup: np.ndarray  # (N,) bool
     scored: np.ndarray  # (N,) bool: the model gates were evaluated
@@ -58,12 +60,9 @@ class BatchMonitor:
         self.num_envs = num_envs
         self.dim_names = scorer.dim_names
         self.state = scorer.init_state(num_envs)
-        cfg = calibration.config
-        self._k, self._n = cfg.persistence_k, cfg.persistence_n
-        # ring[i, t % n] holds stream i's risk t steps after its reset (-inf: no step yet)
-        self._ring = np.full((num_envs, self._n), -np.inf)
-        self._latched = np.zeros(num_envs, bool)
-        self._rows = np.arange(num_envs)
+        self.rule = calibration.rule()
+        self.rule_state = RuleState.zeros(num_envs, self.rule)
+        """Persistence ring, latch and CUSUM sums (:class:`rapt.calibrate.rule.RuleState`)."""
         self._dims = scorer.obs_dim
         self._adims = scorer.cfg.action_dim if scorer.dynamics else 0
         self._safe_obs = scorer.mean.astype(np.float32)
@@ -82,22 +81,17 @@ class BatchMonitor:
                                      "calibrate it and export again")
             return cls(scorer, Calibration.from_dict(cal), num_envs)
         ckpt = Checkpoint.load(path)
-        if ckpt.calibration is None:
-            raise NotFittedError(
-                f"{path}: checkpoint is not calibrated; run 'rapt calibrate {path} NOMINAL_DATA'"
-            )
-        return cls(Scorer(ckpt), Calibration.from_dict(ckpt.calibration), num_envs)
+        return cls(Scorer(ckpt), ckpt.require_calibration(path), num_envs)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Reset all streams, or those where ``mask`` (N,) is True (state, warm-up, alarms)."""
         sel = slice(None) if mask is None else np.asarray(mask, bool)
         self.state.reset(None if mask is None else sel)
-        self._ring[sel] = -np.inf
-        self._latched[sel] = False
+        self.rule_state.reset(sel)
 
     def clear(self, mask: np.ndarray | None = None) -> None:
         """Clear latched alarms (all streams, or where ``mask`` is True); the state is kept."""
-        self._latched[slice(None) if mask is None else np.asarray(mask, bool)] = False
+        self.rule_state.latched[slice(None) if mask is None else np.asarray(mask, bool)] = False
 
     def _check(self, x, width: int, what: str) -> tuple[np.ndarray, np.ndarray, list[str | None]]:
         n = self.num_envs
@@ -153,28 +147,19 @@ class BatchMonitor:
             for i in np.flatnonzero(overflow):
                 reasons[i] = "obs out of numeric range: the network overflowed; state kept"
             bad = bad | overflow
-        cal = self.calibration
-        warm = t_before < cal.config.warmup_steps
+        warm = t_before < self.rule.warmup
         valid &= ~warm
-        local, glob, rng = cal.risks(scores, obs)
-        scale = cal.risk_scale
-        l_max = np.where(valid, local.max(axis=1), 0.0) / scale
-        g = np.where(valid, glob, 0.0) / scale
-        r_max = rng.max(axis=1) / scale
-        risk = np.maximum(np.maximum(l_max, g), r_max)
-        if self._n > 1:  # k-of-n persistence: the k-th largest risk of the last n steps
-            self._ring[self._rows, t_before % self._n] = np.where(bad, -np.inf, risk)
-            risk = np.partition(self._ring, self._n - self._k, axis=1)[:, self._n - self._k]
-        risk = np.where(bad | np.isnan(risk), np.inf, risk)
-        alarm = (risk > 1.0) | bad | self._latched
-        if cal.config.latch:
-            self._latched |= alarm
+        dec = decide(self.rule, self.rule_state, scores, obs, valid, bad, t_before)
+        self.last_decision = dec
+        """The last step's full :class:`rapt.calibrate.rule.Decision` (per-dimension risks)."""
+        alarm, risk = dec.alarm, dec.risk
         return BatchVerdict(
             is_anomaly=alarm,
             risk=risk,
-            local=l_max,
-            global_=g,
-            range_=r_max,
+            local=dec.local,
+            global_=dec.global_,
+            range_=dec.range_,
+            cusum=dec.cusum,
             scores=scores,
             warmup=warm,
             scored=valid,
@@ -240,7 +225,7 @@ class Monitor:
             from rapt.monitor.fused import FusedStep
 
             b = self._batch
-            self._fused = FusedStep(b.scorer, b.calibration, b.state, b._ring, b._latched)
+            self._fused = FusedStep(b.scorer, b.rule, b.state, b.rule_state)
         except Exception as exc:
             if backend == "fused":
                 raise ConfigError(
@@ -337,17 +322,16 @@ class Monitor:
             return self._error_verdict(t, exc)
         if stale is not None and v.reason[0] is None:
             v.reason[0], v.is_anomaly[0] = stale, True
-        scale = self.calibration.risk_scale
         triggered: tuple[str, ...] = ()
         if v.is_anomaly[0] and not v.bad_input[0]:
-            local, _, rng = self.calibration.risks(v.scores[0], np.asarray(obs, np.float32).reshape(-1))
-            fired = (rng / scale > 1.0) | ((local / scale > 1.0) & v.scored[0])
-            triggered = tuple(self.dim_names[i] for i in np.flatnonzero(fired))
+            dims = fired_dims(self._batch.last_decision, v.scored)
+            triggered = tuple(self.dim_names[i] for i in dims)
         return Verdict(
             t=t,
             is_anomaly=bool(v.is_anomaly[0]),
             risk=float(v.risk[0]),
-            gates={"local": float(v.local[0]), "global": float(v.global_[0]), "range": float(v.range_[0])},
+            gates={"local": float(v.local[0]), "global": float(v.global_[0]),
+                   "range": float(v.range_[0]), "cusum": float(v.cusum[0])},
             triggered=triggered,
             scores=v.scores[0],
             warmup=bool(v.warmup[0]),
@@ -368,7 +352,7 @@ class Monitor:
 
     def _fast_verdict(self, fast: tuple, obs, timestamp: float | None) -> Verdict:
         """The verdict of a step scored by :func:`rapt.monitor.fused.fused_step`."""
-        _, alarm, warm, t, local, glob, rng, risk, n_fired = fast
+        _, alarm, warm, t, local, glob, rng, cus, risk, n_fired = fast
         stale = None
         if self._guard is not None:
             try:
@@ -381,6 +365,6 @@ class Monitor:
         if alarm and n_fired:
             names = self.dim_names
             triggered = tuple([names[i] for i in f.fired[:n_fired].tolist()])
-        gates = {"local": local, "global": glob, "range": rng}
+        gates = {"local": local, "global": glob, "range": rng, "cusum": cus}
         return Verdict(t, alarm, risk, gates, triggered, f.scores.copy(), warm, stale,
                        self.predict_next())

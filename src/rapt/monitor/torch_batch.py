@@ -7,12 +7,11 @@ observations never leave the GPU. This module imports torch; the deploy runtime 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from rapt._deps import require
-from rapt.calibrate.gates import Calibration
+from rapt.calibrate.rule import RuleState, decide
 from rapt.checkpoint import Checkpoint
-from rapt.errors import NotFittedError
 
 torch = require("torch", extra="train", purpose="the torch batch monitor")
 
@@ -28,6 +27,7 @@ class TorchVerdict:
     local: torch.Tensor
     global_: torch.Tensor
     range_: torch.Tensor
+    cusum: torch.Tensor
     scores: torch.Tensor  # (N, D)
     bad_input: torch.Tensor  # (N,) bool
 
@@ -36,8 +36,7 @@ class TorchBatchMonitor:
     """Monitor ``num_envs`` environments; ``step(obs, actions, reset)`` with tensors on any device."""
 
     def __init__(self, ckpt: Checkpoint, num_envs: int, device: str | torch.device = "cpu") -> None:
-        if ckpt.calibration is None:
-            raise NotFittedError("checkpoint is not calibrated; run 'rapt calibrate' first")
+        cal = ckpt.require_calibration()
         self.device = torch.device(device)
         self.num_envs = num_envs
         cfg = ckpt.model
@@ -45,25 +44,26 @@ class TorchBatchMonitor:
         self.dynamics = cfg.objective == "forward_dynamics"
         self.net = RaptNet(cfg).to(self.device).eval()
         self.net.load_state_dict({k: torch.from_numpy(v) for k, v in ckpt.weights.items()})
-        cal = Calibration.from_dict(ckpt.calibration)
         self.cal = cal
         t = lambda a: torch.as_tensor(a, dtype=torch.float32, device=self.device)  # noqa: E731
+        t64 = lambda a: torch.as_tensor(a, dtype=torch.float64, device=self.device)  # noqa: E731
         self.mean, self.std = t(ckpt.obs_norm.mean), t(ckpt.obs_norm.std)
         if self.dynamics:
             self.a_mean, self.a_std = t(ckpt.act_norm.mean), t(ckpt.act_norm.std)
-        self.l_base, self.l_span = t(cal.local_base), t(cal.local_thr - cal.local_base)
-        self.g_base, self.g_span = cal.global_base, cal.global_thr - cal.global_base
-        self.r_centre = t(0.5 * (cal.range_hi + cal.range_lo))
-        self.r_half = t(0.5 * (cal.range_hi - cal.range_lo))
-        self.k, self.n = cal.config.persistence_k, cal.config.persistence_n
+        p = cal.rule()  # the one decision rule, its parameters as float64 tensors on the device
+        self.rule = replace(p, local_base=t64(p.local_base), local_den=t64(p.local_den),
+                            range_centre=t64(p.range_centre), range_half=t64(p.range_half),
+                            cusum_ref=t64(p.cusum_ref))  # fmt: skip
         n, d, e = num_envs, cfg.obs_dim, cfg.embed_dim
         z = lambda *s: torch.zeros(*s, device=self.device)  # noqa: E731
         self.h, self.pred_mu, self.pred_lv = z(n, e), z(n, d), z(n, d)
         self.has_pred = torch.zeros(n, dtype=torch.bool, device=self.device)
         self.t = torch.zeros(n, dtype=torch.long, device=self.device)
-        self.ring = torch.full((n, self.n), -torch.inf, device=self.device)
-        self.latched = torch.zeros(n, dtype=torch.bool, device=self.device)
-        self.rows = torch.arange(n, device=self.device)
+        self.rule_state = RuleState(
+            ring=torch.full((n, p.n), -torch.inf, dtype=torch.float64, device=self.device),
+            latched=torch.zeros(n, dtype=torch.bool, device=self.device),
+            cusum=torch.zeros((n, d + 1), dtype=torch.float64, device=self.device),
+        )
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, num_envs: int, device="cpu") -> TorchBatchMonitor:
@@ -74,11 +74,11 @@ class TorchBatchMonitor:
         m = slice(None) if mask is None else torch.as_tensor(mask, dtype=torch.bool, device=self.device)
         for buf in (self.h, self.pred_mu, self.pred_lv):
             buf[m] = 0.0
-        self.has_pred[m], self.t[m], self.latched[m] = False, 0, False
-        self.ring[m] = -torch.inf
+        self.has_pred[m], self.t[m] = False, 0
+        self.rule_state.reset(m)
 
     def clear(self) -> None:
-        self.latched[:] = False
+        self.rule_state.latched[:] = False
 
     @torch.no_grad()
     def step(self, obs: torch.Tensor, actions: torch.Tensor | None = None,
@@ -114,20 +114,7 @@ class TorchBatchMonitor:
             self.has_pred |= keep
         t_before = self.t.clone()
         self.t += keep.long()
-        valid &= keep & (t_before >= self.cal.config.warmup_steps)
-        scale = self.cal.risk_scale
-        local = ((scores - self.l_base) / self.l_span).amax(dim=1)
-        glob = (scores.mean(dim=1) - self.g_base) / self.g_span
-        rng = (obs - self.r_centre).abs() / self.r_half
-        rng = torch.where(bad[:, None], 0.0, rng).amax(dim=1) if self.cal.config.use_range else torch.zeros_like(local)
-        local = torch.where(valid, local, 0.0) / scale
-        glob = torch.where(valid, glob, 0.0) / scale
-        risk = torch.maximum(torch.maximum(local, glob), rng / scale)
-        if self.n > 1:
-            self.ring[self.rows, t_before % self.n] = torch.where(bad, -torch.inf, risk)
-            risk = torch.kthvalue(self.ring, self.n - self.k + 1, dim=1).values
-        risk = torch.where(bad | torch.isnan(risk), torch.inf, risk)
-        alarm = (risk > 1.0) | bad | self.latched
-        if self.cal.config.latch:
-            self.latched |= alarm
-        return TorchVerdict(alarm, risk, local, glob, rng / scale, scores, bad)
+        valid &= keep & (t_before >= self.rule.warmup)
+        dec = decide(self.rule, self.rule_state, scores.double(), obs.double(), valid, bad, t_before)
+        return TorchVerdict(dec.alarm, dec.risk, dec.local, dec.global_, dec.range_, dec.cusum,
+                            scores, bad)

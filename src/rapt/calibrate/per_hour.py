@@ -1,0 +1,289 @@
+"""The ``per_hour`` operating point: a promised rate of false alarms per hour of nominal operation.
+
+Steps, on the nominal calibration episodes (warm-up steps excluded):
+
+1. **Equalise the dimensions.** Each dimension's NLL tail (and the mean NLL's) is fitted by peaks
+   over threshold (:func:`rapt.calibrate.tail.fit_tail`); its threshold is placed at the same
+   per-step exceedance probability ``tail_p``. A local risk of 1 then means the same tail
+   probability on every dimension, whatever its scale.
+2. **CUSUM allowance.** Per channel, ``ref = mean + cusum_drift * std`` of the capped nominal
+   risk ``min(local, 1)``: under nominal operation the sums drift down to 0; a persistent excess
+   of about ``cusum_drift`` standard deviations accumulates.
+3. **Operating point from the block maxima.** The streamed, k-of-n persisted single-step risk
+   (local, global and the observed-range part of the range gate) and, separately, the CUSUM
+   statistic are cut into blocks of ``block_s`` seconds. The tail of each one's block maxima is
+   fitted, and its boundary put where the predicted rate of blocks that cross it equals its
+   share of ``target_per_hour``. This accounts for the number of dimensions, their correlation,
+   the control rate and the persistence rule without a union bound over dimensions.
+4. **Check on held-out nominal episodes.** The alarm events (alarms closer than
+   ``event_gap_s`` merged) per hour with an exact Poisson upper bound, and predicted against
+   observed block exceedances at several levels (the tail model's own validation).
+
+Channels with a declared envelope keep it as a hard range limit (scale 1); the range gate of the
+others uses the observed range, widened by the single-step scale when it exceeds 1.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from rapt.calibrate.gates import (
+    Calibration,
+    GateConfig,
+    Trace,
+    _scored_steps,
+    declared_mask,
+    range_bounds,
+)
+from rapt.calibrate.tail import exposure_needed, fit_tail, poisson_upper
+from rapt.errors import DataError
+
+UPPER_Q = 0.999
+"""Upper score quantile recorded for deployment adaptation (:mod:`rapt.calibrate.adapt`)."""
+VALIDATION_LEVELS = (100.0, 30.0, 10.0, 3.0, 1.0)
+"""Rates per hour at which the tail model's predicted block exceedances are checked."""
+
+
+def fit_per_hour(
+    traces: list[Trace],
+    dim_names: list[str],
+    cfg: GateConfig,
+    holdout: list[Trace] | None = None,
+    envelope: tuple[np.ndarray, np.ndarray] | None = None,
+    dt: float = 0.02,
+) -> Calibration:
+    """Fit a ``per_hour`` calibration; see the module docstring."""
+    from rapt._deps import require
+
+    require("scipy", extra="train", purpose="tail-model calibration")
+    traces, skipped = _finite_traces(traces)
+    if not traces:
+        raise DataError("no calibration episode is finite; give nominal episodes without NaN/Inf")
+    scores, obs = _scored_steps(traces, cfg.warmup_steps)
+    d = scores.shape[1]
+    notes: list[str] = []
+    # 1. per-dimension and global tails at a common per-step probability
+    fits = [fit_tail(scores[:, i], cfg.tail_quantile) for i in range(d)]
+    mean = scores.mean(axis=1)
+    g_fit = fit_tail(mean, cfg.tail_quantile)
+    base = np.median(scores, axis=0)
+    thr = np.array([f.quantile(cfg.tail_p) for f in fits])
+    g_base = float(np.median(mean))
+    g_thr = g_fit.quantile(cfg.tail_p)
+    thr = np.maximum(thr, base + 1e-6)
+    g_thr = max(g_thr, g_base + 1e-6)
+    fallbacks = [dim_names[i] for i, f in enumerate(fits) if f.fallback]
+    if fallbacks:
+        notes.append(
+            f"tail fit fell back to the empirical quantile on {len(fallbacks)} dimension(s) "
+            f"(e.g. {fallbacks[0]}: {fits[dim_names.index(fallbacks[0])].fallback})"
+        )
+    declared = declared_mask(envelope, d)
+    lo, hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope)
+    calib = Calibration(
+        config=cfg, dim_names=list(dim_names), local_thr=thr, local_base=base,
+        global_thr=float(g_thr), global_base=g_base, range_lo=lo, range_hi=hi,
+        risk_scale=1.0, range_scale=1.0,
+    )  # fmt: skip
+    # 3. operating points from block maxima (the CUSUM's after its allowance, step 2) of the streamed traces
+    hours = sum(len(t[0]) for t in traces) * dt / 3600.0
+    block = max(1, int(round(cfg.block_s / dt)))
+    share = cfg.cusum_share if cfg.use_cusum else 0.0
+    single_rate = cfg.target_per_hour * (1.0 - share)
+    # single-step statistic: the model gates and the observed-range part of the range gate
+    single = [r["risk"] for r in _without_range(calib, declared).stream(traces)]
+    s_scale, s_fit, s_note = _operating_point(single, block, dt, single_rate)
+    notes += s_note
+    calib.risk_scale = s_scale
+    # observed-range channels widen with the scale (never narrower than observed); declared stay
+    widen = np.where(declared, 1.0, max(1.0, s_scale))
+    centre, half = 0.5 * (hi + lo), 0.5 * (hi - lo) * widen
+    calib.range_lo, calib.range_hi = centre - half, centre + half
+    cusum_fit = None
+    if cfg.use_cusum:
+        # 2. CUSUM allowance from the capped nominal risks (on the final single-step scale)
+        local, glob, _ = calib.risks(scores, np.zeros_like(scores))
+        capped = np.minimum(np.concatenate([local, glob[:, None]], axis=1), 1.0)
+        ref = capped.mean(axis=0) + cfg.cusum_drift * capped.std(axis=0)
+        calib.cusum_ref, calib.cusum_h = ref, 1.0
+        # with h = 1 the CUSUM gate's risk is the raw statistic
+        c_stat = [r["cusum"] for r in calib.stream(traces)]
+        c_stat = [_persist(c, cfg) for c in c_stat]
+        h, cusum_fit, c_note = _operating_point(c_stat, block, dt, cfg.target_per_hour * share)
+        notes += [f"CUSUM: {n}" for n in c_note]
+        # floor: a CUSUM never fills faster than one full single-step excess beyond its allowance
+        calib.cusum_h = max(h, 1.0)
+    calib.report = {
+        "mode": "per_hour",
+        "target_per_hour": cfg.target_per_hour,
+        "n_episodes": len(traces),
+        "n_steps": int(scores.shape[0]),
+        "calibration_hours": hours,
+        "skipped_non_finite_episodes": skipped,
+        "tail_p": cfg.tail_p,
+        # the score quantiles deployment adaptation matches (rapt.calibrate.adapt)
+        "score_q50": base.tolist(),
+        "score_qhi": np.quantile(scores, UPPER_Q, axis=0).tolist(),
+        "mean_q50": g_base,
+        "mean_qhi": float(np.quantile(mean, UPPER_Q)),
+        "tail_fallback_dims": fallbacks,
+        "tail_xi": [f.xi for f in fits],
+        "global_tail": g_fit.to_dict(),
+        "single_step_scale": s_scale,
+        "single_step_tail": s_fit,
+        "cusum_h": calib.cusum_h if cfg.use_cusum else None,
+        "cusum_tail": cusum_fit,
+        "range_declared": int(declared.sum()),
+        "range_declared_mask": declared.astype(int).tolist(),
+        "hours_needed": exposure_needed(cfg.target_per_hour, cfg.confidence),
+        "notes": notes,
+    }
+    if hours < 1.0 / max(single_rate, 1e-12) * 0.01:
+        calib.report["warning"] = _too_short(hours, cfg)
+    if holdout:
+        holdout, h_skipped = _finite_traces(holdout)
+        calib.report["skipped_non_finite_episodes"] += h_skipped
+        calib.report.update(validate(calib, holdout, dt))
+    return calib
+
+
+def validate(calib: Calibration, traces: list[Trace], dt: float) -> dict[str, Any]:
+    """Alarm events per hour on held-out nominal ``traces`` with the Poisson upper bound, and
+    the tail model's predicted against observed block exceedances."""
+    cfg = calib.config
+    streams = calib.stream(traces)
+    hours = sum(len(r["risk"]) for r in streams) * dt / 3600.0
+    gap = max(1, int(round(cfg.event_gap_s / dt)))
+    events = sum(count_events(r["risk"] > 1.0, gap) for r in streams)
+    by_gate: dict[str, int] = {}
+    for r in streams:
+        for start in event_starts(r["risk"] > 1.0, gap):
+            gate = max(("local", "global", "range", "cusum"), key=lambda g: r[g][start])
+            by_gate[gate] = by_gate.get(gate, 0) + 1
+    out: dict[str, Any] = {
+        "holdout_episodes": len(traces),
+        "holdout_hours": hours,
+        "holdout_alarm_events": int(events),
+        "holdout_alarm_episodes": int(sum(bool((r["risk"] > 1.0).any()) for r in streams)),
+        "achieved_per_hour": events / hours if hours > 0 else math.nan,
+        "per_hour_upper_bound": poisson_upper(events, hours, cfg.confidence),
+        "per_hour_confidence": cfg.confidence,
+        "holdout_events_by_gate": by_gate,
+    }
+    fit = calib.report.get("single_step_tail")
+    if fit and fit.get("fallback") is None and calib.risk_scale > 0:
+        block = max(1, int(round(cfg.block_s / dt)))
+        maxima = np.concatenate([_block_maxima(x, block) for x in _single(calib, traces)])
+        blocks_per_hour = 3600.0 / (block * dt)
+        rows = []
+        from rapt.calibrate.tail import TailFit
+
+        tf = TailFit(**fit)
+        for level in VALIDATION_LEVELS:
+            x = tf.quantile(level / blocks_per_hour)
+            rows.append({
+                "per_hour": level,
+                "threshold": x,
+                "predicted": level * hours,
+                "observed": int((maxima > x).sum()),
+            })  # fmt: skip
+        out["tail_validation"] = rows
+    return out
+
+
+_FAR = 1e300
+"""A bound no finite value reaches: switches a gate's contribution off without NaNs."""
+
+
+def _without_range(calib: Calibration, mask: np.ndarray) -> Calibration:
+    """A copy whose range gate ignores the channels in ``mask`` and has no CUSUM."""
+    lo = np.where(mask, -_FAR, calib.range_lo)
+    hi = np.where(mask, _FAR, calib.range_hi)
+    return replace(calib, range_lo=lo, range_hi=hi, cusum_ref=None, cusum_h=math.inf)
+
+
+def _single(calib: Calibration, traces: list[Trace]) -> list[np.ndarray]:
+    """The single-step statistic on the scale its tail was fitted on (declared ranges and the
+    CUSUM left out, the model gates' scale undone)."""
+    declared = np.asarray(calib.report.get("range_declared_mask", np.zeros(len(calib.dim_names))), bool)
+    probe = _without_range(calib, declared)
+    return [r["risk"] * calib.risk_scale for r in probe.stream(traces)]
+
+
+def _operating_point(
+    stats: list[np.ndarray], block: int, dt: float, rate: float
+) -> tuple[float, dict[str, Any] | None, list[str]]:
+    """The boundary where the tail of the block maxima predicts ``rate`` crossings per hour."""
+    maxima = np.concatenate([_block_maxima(s, block) for s in stats]) if stats else np.zeros(0)
+    maxima = maxima[np.isfinite(maxima)]
+    if maxima.size == 0:
+        return 1.0, None, ["no scored blocks: the boundary stays at 1"]
+    blocks_per_hour = 3600.0 / (block * dt)
+    p = rate / blocks_per_hour
+    fit = fit_tail(maxima, q=0.8, min_excess=10)
+    notes = []
+    if fit.fallback is not None:
+        notes.append(f"block-maximum tail fell back to the empirical maximum ({fit.fallback})")
+        x = float(maxima.max()) * 1.05
+    else:
+        x = fit.quantile(p)
+        if not math.isfinite(x):
+            notes.append("block-maximum tail is unbounded; using 10 x the largest block maximum")
+            x = 10.0 * float(maxima.max())
+    return float(max(x, 1e-6)), fit.to_dict(), notes
+
+
+def _block_maxima(x: np.ndarray, block: int) -> np.ndarray:
+    """Maxima of consecutive blocks of ``block`` steps; a short last block is merged into the
+    previous one."""
+    n = x.shape[0]
+    if n == 0:
+        return np.zeros(0)
+    k = max(1, n // block)
+    edges = np.linspace(0, n, k + 1).astype(int)
+    return np.maximum.reduceat(np.where(np.isfinite(x), x, -np.inf), edges[:-1])
+
+
+def _persist(x: np.ndarray, cfg: GateConfig) -> np.ndarray:
+    from rapt.calibrate.gates import persistent
+
+    return persistent(x, cfg.persistence_k, cfg.persistence_n)
+
+
+def event_starts(alarm: np.ndarray, gap: int) -> list[int]:
+    """Start steps of alarm events: runs of alarms, merged when fewer than ``gap`` steps apart."""
+    idx = np.flatnonzero(alarm)
+    if idx.size == 0:
+        return []
+    starts = [int(idx[0])]
+    for prev, cur in zip(idx[:-1], idx[1:]):
+        if cur - prev > gap:
+            starts.append(int(cur))
+    return starts
+
+
+def count_events(alarm: np.ndarray, gap: int) -> int:
+    return len(event_starts(alarm, gap))
+
+
+def _finite_traces(traces: list[Trace]) -> tuple[list[Trace], int]:
+    """Drop episodes whose scored steps or observations are not finite (counted, not fatal)."""
+    keep = [t for t in traces if np.isfinite(t[0][t[2]]).all() and np.isfinite(t[1]).all()]
+    return keep, len(traces) - len(keep)
+
+
+def _too_short(hours: float, cfg: GateConfig) -> str:
+    return (
+        f"{hours * 60:.1f} minutes of nominal calibration data: the boundary for "
+        f"{cfg.target_per_hour:g} false alarms per hour is extrapolated far beyond the data; "
+        f"showing the rate with {cfg.confidence:.0%} confidence needs about "
+        f"{exposure_needed(cfg.target_per_hour, cfg.confidence):.0f} hours of held-out nominal "
+        "operation"
+    )
+
+
+__all__ = ["count_events", "event_starts", "fit_per_hour", "validate"]
