@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
+from rapt._config import config_from_dict
 from rapt.errors import ConfigError
 from rapt.model.spec import Architecture
 
@@ -71,11 +72,8 @@ class ModelConfig:
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> ModelConfig:
-        known = {f.name for f in fields(ModelConfig)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"unknown model config keys {unknown}; known: {sorted(known)}")
-        return ModelConfig(**d)
+        """The config from :meth:`to_dict`'s output; unknown keys raise a :class:`ConfigError`."""
+        return config_from_dict(ModelConfig, d, "model config")
 
 
 PRESETS: dict[str, dict[str, Any]] = {

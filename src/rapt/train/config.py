@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any
 
+from rapt._config import config_from_dict
 from rapt.errors import ConfigError
 
 
@@ -67,5 +68,16 @@ class TrainConfig:
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> TrainConfig:
-        known = {f.name for f in fields(TrainConfig)}
-        return TrainConfig(**{k: v for k, v in d.items() if k in known})
+        """The config from :meth:`to_dict`'s output; unknown keys raise a :class:`ConfigError`."""
+        return config_from_dict(TrainConfig, d, "train config")
+
+    @staticmethod
+    def from_record(record: dict[str, Any]) -> TrainConfig:
+        """The config from a checkpoint's training record (``Checkpoint.train_config``): the
+        config's fields plus the run's results (:data:`RUN_RESULT_KEYS`), which are set aside;
+        any other key is refused as in :meth:`from_dict`."""
+        return TrainConfig.from_dict({k: v for k, v in record.items() if k not in RUN_RESULT_KEYS})
+
+
+RUN_RESULT_KEYS = ("device_used", "stopped_early", "updates", "best_val_nll")
+"""What ``train_model`` records next to the config in a checkpoint's ``train`` entry."""
