@@ -27,6 +27,7 @@ def _write_json(path: Path, obj) -> None:
 
 
 START_HELP = "Seconds from the log start (the first message on any mapped topic)."
+STALENESS_HELP = "Also alarm on a channel frozen longer than in any nominal calibration data."
 MAX_GAPS_SHOWN = 10
 
 
@@ -68,13 +69,14 @@ def score(
     warn_risk: float = typer.Option(0.7, help="Risk from which /rapt/status says WARN."),
     start: float | None = typer.Option(None, help=START_HELP),
     end: float | None = typer.Option(None, help=START_HELP),
+    staleness: bool = typer.Option(False, help=STALENESS_HELP),
 ) -> None:
     """Score a robot log; write its verdicts back into MCAP (risk, gates, scores, DiagnosticStatus)."""
     from rapt.robot_io.score import score_log
 
     s = score_log(
         checkpoint, log, mapping, out=out, warn_risk=warn_risk, max_gap_ms=max_gap_ms,
-        start_s=start, end_s=end,
+        start_s=start, end_s=end, check_staleness=staleness,
     )  # fmt: skip
     summ = s.summary()
     console.print(
@@ -179,7 +181,9 @@ def calibrate_logs(
     checkpoint: Path = typer.Argument(..., help="Checkpoint directory (its gates are refitted)."),
     logs: list[Path] = typer.Argument(..., help="Verified nominal robot logs."),
     mapping: str | None = typer.Option(None, "--mapping", "-m", help=MAPPING_HELP),
-    target_per_hour: float = typer.Option(1.0, help="False alarms per hour you need to show."),
+    target_per_hour: float | None = typer.Option(
+        None, help="False alarms per hour to show (and, in per_hour mode, to calibrate for)."
+    ),
     confidence: float = typer.Option(0.95, help="Confidence of the upper bound."),
     chunk_s: float = typer.Option(10.0, help="Piece length for the cross-validated alarm count."),
     mode: str | None = typer.Option(None, help="Gate mode (default: keep the checkpoint's)."),
@@ -202,13 +206,18 @@ def calibrate_logs(
 
     Every gate setting not given here keeps the value of the checkpoint's existing calibration.
     """
+    from dataclasses import fields
+
+    from rapt.calibrate import GateConfig
     from rapt.checkpoint import Checkpoint
 
-    cfg, changed = recalibration_config(
-        Checkpoint.load(checkpoint), mode=mode, target_far=target_far, k_local=k_local,
-        k_global=k_global, use_range=use_range, warmup_steps=warmup, persistence=persistence,
-        latch=latch,
+    gate_opts = dict(
+        mode=mode, target_far=target_far, k_local=k_local, k_global=k_global,
+        use_range=use_range, warmup_steps=warmup, persistence=persistence, latch=latch,
     )  # fmt: skip
+    if "target_per_hour" in {f.name for f in fields(GateConfig)}:
+        gate_opts["target_per_hour"] = target_per_hour  # the calibration's own target rate
+    cfg, changed = recalibration_config(Checkpoint.load(checkpoint), **gate_opts)
     kept = "set here: " + ", ".join(changed) + "; the rest kept" if changed else "kept"
     run_calibrate_logs(
         checkpoint, logs, mapping, cfg, target_per_hour, confidence, chunk_s, max_gap_ms, out,
@@ -265,6 +274,7 @@ def monitor(
     ),
     start: float | None = typer.Option(None, help=START_HELP),
     end: float | None = typer.Option(None, help=START_HELP),
+    staleness: bool = typer.Option(False, help=STALENESS_HELP),
     max_events: int = typer.Option(20, help="Print at most this many alarm events."),
 ) -> None:
     """Replay a log step by step through the streaming monitor, optionally live in rerun.
@@ -278,7 +288,7 @@ def monitor(
 
     ckpt = Checkpoint.load(checkpoint)
     res = load_log(replay, ckpt, mapping, start_s=start, end_s=end)
-    mon = Monitor.from_checkpoint(checkpoint)
+    mon = Monitor.from_checkpoint(checkpoint, check_staleness=staleness)
     view = None
     if rerun:
         from rapt.robot_io.rerun_view import RerunView
@@ -289,8 +299,9 @@ def monitor(
         mon.reset()
         prev = False
         for t in range(obs.shape[0]):
-            v = mon.step(obs[t], None if eps.actions is None else eps.actions[i][t])
             tick = int(res.tick_ns[i][t])
+            act = None if eps.actions is None else eps.actions[i][t]
+            v = mon.step(obs[t], act, timestamp=float(res.seconds(tick)))
             if view is not None:
                 view.log(v, tick)
             anomalous += bool(v.is_anomaly)

@@ -14,12 +14,11 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from rapt.calibrate.apply import calibrate_checkpoint
+from rapt.monitor.calibrate import calibrate_checkpoint
 from rapt.calibrate.gates import GateConfig, fit_calibration
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
@@ -97,9 +96,13 @@ def calibrate_from_logs(
     traces = Scorer(ckpt).score_episodes(chunks)
     folds = [list(range(0, len(traces), 2)), list(range(1, len(traces), 2))]
     events, steps = 0, 0
-    fold_cfg = replace(cfg, mode="envelope")
+    # each fold uses the same rule as the final calibration, declared envelope included, so the
+    # count measures the gates that will be deployed
+    envelope = ckpt.channel_schema().envelope()
     for fit_idx, test_idx in (folds, folds[::-1]):
-        cal = fit_calibration([traces[i] for i in fit_idx], ckpt.dim_names, fold_cfg)
+        cal = fit_calibration(
+            [traces[i] for i in fit_idx], ckpt.dim_names, cfg, envelope=envelope, dt=nominal.dt
+        )
         for i in test_idx:
             scores, obs, valid = traces[i]
             v = valid.copy()

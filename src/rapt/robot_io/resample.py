@@ -173,7 +173,7 @@ def resample(
             "clock": s.clock,
             "rate_hz": float((s.times.size - 1) / max((s.times[-1] - s.times[0]) / NS, 1e-9)),
             "duplicated_fraction": float(np.mean(np.diff(idx) == 0)) if idx.size > 1 else 0.0,
-            "dropped_fraction": float(1.0 - np.unique(idx).size / max(in_span, 1)),
+            "dropped_fraction": max(0.0, float(1.0 - np.unique(idx).size / max(in_span, 1))),
         }
     gaps = [
         Gap(

@@ -125,14 +125,18 @@ def _needs_actions(ckpt: Checkpoint) -> bool:
 
 
 def stream_verdicts(monitor: Monitor, log: Resampled) -> list[list[Verdict]]:
-    """Run every segment through ``monitor`` (reset at each segment start)."""
+    """Run every segment through ``monitor`` (reset at each segment start), with tick times."""
     eps = log.episodes
     out = []
     for i, obs in enumerate(eps.obs):
         monitor.reset()
         act = eps.actions[i] if eps.actions is not None else None
+        stamp = log.seconds(log.tick_ns[i])
         out.append(
-            [monitor.step(obs[t], None if act is None else act[t]) for t in range(obs.shape[0])]
+            [
+                monitor.step(obs[t], None if act is None else act[t], timestamp=float(stamp[t]))
+                for t in range(obs.shape[0])
+            ]
         )
     return out
 
@@ -146,11 +150,16 @@ def score_log(
     max_gap_ms: float | None = None,
     start_s: float | None = None,
     end_s: float | None = None,
+    check_staleness: bool = False,
 ) -> ScoredLog:
-    """Score ``log``; with ``out`` write the annotated MCAP (input channels + rapt topics)."""
+    """Score ``log``; with ``out`` write the annotated MCAP (input channels + rapt topics).
+
+    ``check_staleness``: also flag a channel frozen for longer than in any nominal calibration
+    data (a stuck driver republishing its last value), see :mod:`rapt.monitor.staleness`.
+    """
     ckpt = Checkpoint.load(checkpoint)
     res = load_log(log, ckpt, mapping, max_gap_ms, start_s, end_s)
-    monitor = Monitor.from_checkpoint(checkpoint)
+    monitor = Monitor.from_checkpoint(checkpoint, check_staleness=check_staleness)
     scored = ScoredLog(res, stream_verdicts(monitor, res))
     if out is not None:
         from rapt.robot_io.resample import NS
