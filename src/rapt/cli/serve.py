@@ -34,8 +34,8 @@ def serve(
     diagnostics: bool = typer.Option(False, help="Also publish rt/diagnostics (ROS 2 /diagnostics)."),
     crc_check: bool = typer.Option(True, "--crc-check/--no-crc-check",
                                    help="Flag LowState_ and drop LowCmd_ with a wrong CRC."),
-    state_hz: float | None = typer.Option(None, help="Rate of rt/lowstate (a G1: 500); default: "
-                                          "measured from the first states of each segment."),
+    state_hz: float = typer.Option(500.0, help="Rate of rt/lowstate (a G1 publishes at 500 Hz); "
+                                   "0: measure it at the start of each segment."),
     stale_after: float = typer.Option(1.5, help="Monitor periods of silence before a stale verdict."),
     command_wait: float = typer.Option(0.5, help="Monitor periods a tick waits for its LowCmd_."),
     duration: float | None = typer.Option(None, help="Stop after this many seconds."),
@@ -49,7 +49,7 @@ def serve(
     from rapt.serve.server import ServeConfig, Server
 
     cfg = ServeConfig(domain=domain, interface=interface, mapping=mapping,
-                      action_scale=action_scale, state_hz=state_hz, stale_after=stale_after,
+                      action_scale=action_scale, state_hz=state_hz or None, stale_after=stale_after,
                       command_wait=command_wait, check_crc=crc_check,
                       safety=safety, damping_kd=damping_kd, diagnostics=diagnostics,
                       duration_s=duration, record=record)

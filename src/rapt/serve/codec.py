@@ -3,8 +3,9 @@
 cyclonedds-python decodes a ``LowState_`` (35 nested motor structs) field by field in Python,
 about 0.7 ms per message: a third of a 500 Hz period. These structs hold only fixed-size
 primitives of at most 4 bytes, so their CDR body has a fixed byte layout, identical in XCDR1 and
-XCDR2. This module derives two layouts from the IDL classes in :mod:`rapt.serve.idl` (the one
-definition of the messages):
+XCDR2 except for the 4-byte length header XCDR2 puts before an array of structs. This module
+derives the layouts from the IDL classes in :mod:`rapt.serve.idl` (the one definition of the
+messages):
 
 - the **C layout** (natural alignment, what a C++ ``LowState_`` looks like in memory), as a
   numpy structured dtype: decoded messages are records of it, and Unitree's CRC covers it;
@@ -64,16 +65,18 @@ def c_dtype(cls) -> np.dtype:
     return np.dtype(fields, align=True)
 
 
-def _walk(dt: np.dtype, c_off: int, cdr_off: int, c_idx: list, cdr_idx: list) -> int:
+def _walk(dt: np.dtype, c_off: int, cdr_off: int, c_idx: list, cdr_idx: list, v2: bool) -> int:
     """Map each primitive byte of ``dt`` (at C offset c_off) to its CDR offset; returns the end."""
     for name in dt.names:
         sub, off = dt.fields[name][:2]
         base, shape = (sub.subdtype if sub.subdtype else (sub, ()))
         n = int(np.prod(shape)) if shape else 1
+        if v2 and shape and base.names:  # XCDR2 DHEADER: byte length of the array
+            cdr_off = (cdr_off + 3) // 4 * 4 + 4
         for k in range(n):
             c0 = c_off + off + k * base.itemsize
             if base.names:
-                cdr_off = _walk(base, c0, cdr_off, c_idx, cdr_idx)
+                cdr_off = _walk(base, c0, cdr_off, c_idx, cdr_idx, v2)
             else:
                 size = base.itemsize
                 cdr_off = (cdr_off + size - 1) // size * size
@@ -84,11 +87,11 @@ def _walk(dt: np.dtype, c_off: int, cdr_off: int, c_idx: list, cdr_idx: list) ->
 
 
 @cache
-def byte_map(cls) -> tuple[np.ndarray, np.ndarray, int]:
+def byte_map(cls, v2: bool = False) -> tuple[np.ndarray, np.ndarray, int]:
     """(C byte offsets, CDR body byte offsets, CDR body length) of every primitive byte."""
     c_idx: list[int] = []
     cdr_idx: list[int] = []
-    end = _walk(c_dtype(cls), 0, 0, c_idx, cdr_idx)
+    end = _walk(c_dtype(cls), 0, 0, c_idx, cdr_idx, v2)
     return np.array(c_idx, np.intp), np.array(cdr_idx, np.intp), end
 
 
@@ -108,13 +111,13 @@ def decode(cls, payload: bytes | memoryview) -> np.ndarray:
     Raises:
         ValueError: for big-endian data or a payload shorter than the type (not a ``cls``).
     """
-    c_idx, cdr_idx, end = byte_map(cls)
     raw = np.frombuffer(payload, np.uint8)
     if bytes(raw[:2]) not in CDR_LE_HEADERS:
         raise ValueError(
             f"{cls.__name__}: encapsulation {bytes(raw[:2]).hex()} is not little-endian CDR; "
             "decode it with the cyclonedds type instead"
         )
+    c_idx, cdr_idx, end = byte_map(cls, bytes(raw[:2]) == CDR_LE_HEADERS[1])
     if raw.size - 4 < end:
         raise ValueError(f"{cls.__name__}: {raw.size - 4} bytes of body, the type needs {end}")
     rec = empty(cls)

@@ -22,7 +22,14 @@ import numpy as np
 from rapt.errors import ConfigError
 from rapt.robot_io.extract import vector
 from rapt.robot_io.mapping import Mapping, Source
-from rapt.robot_io.unitree import ACTION_TOPIC, CMD_TOPIC, G1_DEFAULT_POSE, LOWSTATE_TOPIC
+from rapt.robot_io.unitree import (
+    ACTION_TOPIC,
+    CMD_TOPIC,
+    G1_DEFAULT_POSE,
+    G1_JOINTS,
+    LOWSTATE_TOPIC,
+    quat_from_gravity,
+)
 
 N_JOINTS = 29
 DDS_TOPICS = {LOWSTATE_TOPIC: "rt/lowstate", CMD_TOPIC: "rt/cmd_vel", ACTION_TOPIC: "rt/lowcmd"}
@@ -167,3 +174,44 @@ def is_damping(cmd: np.ndarray) -> bool:
     """Whether a LowCmd_ record is a damping command (all stiffness 0, some damping)."""
     mc = cmd["motor_cmd"]
     return bool(np.all(mc["kp"][:N_JOINTS] == 0) and np.any(mc["kd"][:N_JOINTS] > 0))
+
+
+def lowstate_from_obs(obs: np.ndarray, col: dict[str, int], tick_ms: int) -> np.ndarray:
+    """A sealed LowState_ record from a monitor observation in the simulator's layout.
+
+    The IMU quaternion carries the observation's tilt with zero yaw (``proj_grav_*`` is all the
+    monitor and the velocity policies use); ``col`` maps dimension names to columns of ``obs``.
+    """
+    from rapt.serve import codec, idl
+
+    rec = codec.empty(idl.LowState_)
+    rec["tick"] = tick_ms
+    imu = rec["imu_state"]
+    g = np.array([obs[col[f"proj_grav_{a}"]] for a in "xyz"], np.float64)
+    imu["quaternion"] = quat_from_gravity(g)
+    imu["gyroscope"] = [obs[col[f"base_ang_vel_{a}"]] for a in "xyz"]
+    ms = rec["motor_state"]
+    ms["mode"][:N_JOINTS] = 1
+    ms["q"][:N_JOINTS] = np.array([obs[col[f"q_{j}"]] for j in G1_JOINTS], np.float64) + G1_DEFAULT_POSE
+    ms["dq"][:N_JOINTS] = [obs[col[f"dq_{j}"]] for j in G1_JOINTS]
+    return codec.seal(rec)
+
+
+def lowcmd_from_targets(q_target: np.ndarray, kp: np.ndarray, kd: np.ndarray, mode_machine: int = 0) -> np.ndarray:
+    """A sealed LowCmd_ record: position targets with PD gains on joints 0-28."""
+    from rapt.serve import codec, idl
+
+    cmd = codec.empty(idl.LowCmd_)
+    cmd["mode_machine"] = mode_machine
+    mc = cmd["motor_cmd"]
+    mc["mode"][:N_JOINTS] = 1
+    mc["q"][:N_JOINTS] = q_target
+    mc["kp"][:N_JOINTS] = kp
+    mc["kd"][:N_JOINTS] = kd
+    return codec.seal(cmd)
+
+
+def twist_from_command(cmd: np.ndarray):
+    from rapt.serve import idl
+
+    return idl.Twist_(idl.Vector3_(float(cmd[0]), float(cmd[1]), 0.0), idl.Vector3_(0.0, 0.0, float(cmd[2])))

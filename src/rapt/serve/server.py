@@ -11,9 +11,11 @@ order, then checks the deadlines::
 
 Every N-th state after a gap is a monitor tick, N = round(state rate / monitor rate), so a
 500 Hz stream is scored at 50 Hz (the zero-order hold of offline scoring). The state rate is
-``state_hz``, or measured from the source timestamps of the first ``RATE_PROBE`` intervals of
-each segment (those states only measure; scoring starts after them). Counting messages instead
-of reading clocks keeps the decimation exact when a publisher catches up after a hiccup. A forward-dynamics monitor judges (state, action taken after
+``state_hz`` (500 on a G1), or, when it is None, measured from the source timestamps over the
+first monitor period of each segment (at least ``RATE_PROBE`` intervals; those states only
+measure, scoring starts after them). Counting messages instead of reading clocks keeps the
+decimation exact when a publisher catches up after a hiccup; a publisher that bursts during the
+measurement makes it wrong, so give the rate when you know it. A forward-dynamics monitor judges (state, action taken after
 it): the tick waits for the first LowCmd_ written at or after the state, for at most
 ``command_wait`` periods, then scores with the previous command (counted as late).
 """
@@ -32,8 +34,8 @@ import numpy as np
 from rapt.errors import ConfigError
 
 SAFETY = ("off", "flag", "damp")
-RATE_PROBE = 5
-"""State intervals measured at the start of a segment when ``state_hz`` is not given."""
+RATE_PROBE = 3
+"""Fewest state intervals measured at the start of a segment when ``state_hz`` is not given."""
 
 
 @dataclass(frozen=True)
@@ -48,8 +50,8 @@ class ServeConfig:
     """robot_io mapping YAML, or ``g1`` (built in; ``g1-dance`` without the velocity command)."""
     action_scale: float = 0.25
     """LowCmd_ position target = q0 + action_scale * raw action (0.25: G1 velocity policies)."""
-    state_hz: float | None = None
-    """Rate of rt/lowstate (the G1: 500); None: measured at the start of each segment."""
+    state_hz: float | None = 500.0
+    """Rate of rt/lowstate (a G1 publishes at 500 Hz); None: measured at each segment start."""
     stale_after: float = 1.5
     """Monitor periods without a good state (or command) before a ``stale`` verdict."""
     command_wait: float = 0.5
@@ -268,9 +270,10 @@ class Server:
             self.count = 0
         if self.every is None:  # measuring the state rate
             self.probe.append(stamp)
-            if len(self.probe) <= RATE_PROBE:
+            span = self.probe[-1] - self.probe[0]
+            if len(self.probe) <= RATE_PROBE or span < self.period_ns:
                 return
-            dt = float(np.median(np.diff(self.probe)))
+            dt = span / (len(self.probe) - 1)
             self.every = self._every(1e9 / dt) if dt > 0 else 1
             self.log(f"rapt serve: rt/lowstate at {1e9 / max(dt, 1):.0f} Hz; scoring every "
                      f"{self.every} state(s)")

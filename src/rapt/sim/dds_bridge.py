@@ -29,49 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rapt.robot_io.unitree import G1_DEFAULT_POSE, quat_from_gravity
+from rapt.serve.g1 import lowcmd_from_targets, lowstate_from_obs, twist_from_command
 
 CONTROL_HZ = 50
-
-
-def lowstate(obs: np.ndarray, col: dict[str, int], tick_ms: int) -> np.ndarray:
-    """A sealed LowState_ record from a sensed monitor observation (simulator layout)."""
-    from rapt.serve import codec, idl
-    from rapt.serve.g1 import N_JOINTS
-    from rapt.sim.scene import JOINTS
-
-    rec = codec.empty(idl.LowState_)
-    rec["tick"] = tick_ms
-    imu = rec["imu_state"]
-    g = np.array([obs[col[f"proj_grav_{a}"]] for a in "xyz"], np.float64)
-    imu["quaternion"] = quat_from_gravity(g)
-    imu["gyroscope"] = [obs[col[f"base_ang_vel_{a}"]] for a in "xyz"]
-    ms = rec["motor_state"]
-    ms["mode"][:N_JOINTS] = 1
-    ms["q"][:N_JOINTS] = np.array([obs[col[f"q_{j}"]] for j in JOINTS], np.float64) + G1_DEFAULT_POSE
-    ms["dq"][:N_JOINTS] = [obs[col[f"dq_{j}"]] for j in JOINTS]
-    return codec.seal(rec)
-
-
-def lowcmd(q_target: np.ndarray, kp: np.ndarray, kd: np.ndarray, mode_machine: int = 0) -> np.ndarray:
-    """A sealed LowCmd_ record: position targets with PD gains on joints 0-28."""
-    from rapt.serve import codec, idl
-    from rapt.serve.g1 import N_JOINTS
-
-    cmd = codec.empty(idl.LowCmd_)
-    cmd["mode_machine"] = mode_machine
-    mc = cmd["motor_cmd"]
-    mc["mode"][:N_JOINTS] = 1
-    mc["q"][:N_JOINTS] = q_target
-    mc["kp"][:N_JOINTS] = kp
-    mc["kd"][:N_JOINTS] = kd
-    return codec.seal(cmd)
-
-
-def twist(cmd: np.ndarray):
-    from rapt.serve import idl
-
-    return idl.Twist_(idl.Vector3_(float(cmd[0]), float(cmd[1]), 0.0), idl.Vector3_(0.0, 0.0, float(cmd[2])))
 
 
 @dataclass
@@ -127,8 +87,8 @@ def run_sim(cfg: SimBusConfig, log=print) -> dict:
         if delay > 0:
             time.sleep(delay)
         dds.take_raw(cmd_r)  # anything older than this state answers an earlier one
-        twist_w.write(twist(info.obs[[col["cmd_vx"], col["cmd_vy"], col["cmd_yaw"]]]))
-        dds.write_raw(state_w, codec.encode(idl.LowState_, lowstate(info.obs, col, info.t * 20)))
+        twist_w.write(twist_from_command(info.obs[[col["cmd_vx"], col["cmd_vy"], col["cmd_yaw"]]]))
+        dds.write_raw(state_w, codec.encode(idl.LowState_, lowstate_from_obs(info.obs, col, info.t * 20)))
         deadline = time.monotonic() + cfg.command_timeout_s
         got = None
         while got is None and time.monotonic() < deadline:
@@ -209,7 +169,7 @@ def run_policy_node(domain: int, interface: str | None, idle_exit_s: float = 3.0
             last = action
             if stopped:
                 continue
-            cmd = lowcmd(pol.target(action), pol.kp, pol.kd, int(s["mode_machine"]))
+            cmd = lowcmd_from_targets(pol.target(action), pol.kp, pol.kd, int(s["mode_machine"]))
             dds.write_raw(cmd_w, codec.encode(idl.LowCmd_, cmd))
             sent += 1
     return sent
