@@ -185,9 +185,12 @@ def serve_sim(cfg: SimBusConfig, monitor: Path | None = None, serve_args: list[s
     """Start the policy node (and ``rapt serve`` when ``monitor`` is given), run, stop them."""
     bus_args = ["--domain", str(cfg.domain)] + (["--interface", cfg.interface] if cfg.interface else [])
     kids = {"policy": _child(["-m", "rapt.sim.dds_bridge", "policy", *bus_args])}
+    # the simulator lock-steps with the policy's command (up to command_timeout_s): let the
+    # served monitor wait as long for it, so that it pairs each state with the applied command
+    wait = cfg.command_timeout_s * CONTROL_HZ
     if monitor is not None:
         kids["serve"] = _child(["-m", "rapt.cli.main", "serve", str(monitor), "--dds", *bus_args,
-                                "--state-hz", str(CONTROL_HZ), "--command-wait", "1.0", *serve_args])
+                                "--state-hz", str(CONTROL_HZ), "--command-wait", str(wait), *serve_args])
     cfg = SimBusConfig(**{**vars(cfg), "readers": 1 + (monitor is not None)})
     try:
         summary = run_sim(cfg, log=log)
