@@ -98,10 +98,22 @@ def test_the_same_seed_gives_the_same_scores(name, train, episodes):
 @pytest.mark.parametrize("name", NAMES)
 def test_scoring_before_fit_says_to_fit(name, episodes):
     det = make_detector(name, quick=True)
-    with pytest.raises(NotFittedError, match="fit"):
+    with pytest.raises(NotFittedError, match=r"not fitted: call fit\(\) first"):
         det.score(episodes)
-    with pytest.raises(NotFittedError, match="fit"):
+    with pytest.raises(NotFittedError, match=r"not fitted: call fit\(\) first"):
         det.stream()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fitted_attributes_end_in_underscore_and_are_set_only_by_fit(name, train):
+    """Before fit no attribute ends in '_'; fit sets norm_, dim_names_, history_ and the model's."""
+    det = make_detector(name, quick=True)
+    public = lambda d: {k for k in vars(d) if k.endswith("_") and not k.startswith("_")}  # noqa: E731
+    assert public(det) == set() and not det.is_fitted and "not fitted" in repr(det)
+    det.fit(train, seed=0)
+    assert {"norm_", "dim_names_", "history_", *det._fitted_attrs} <= public(det)
+    assert det.is_fitted and det.dim_names_ == train.dim_names and "not fitted" not in repr(det)
+    assert not any(k in vars(det) for k in ("net", "norm", "center", "forest", "history"))
 
 
 def test_an_unknown_name_lists_the_known_ones():
@@ -155,7 +167,8 @@ def test_importing_the_baselines_loads_neither_torch_nor_scikit_learn():
     import sys
 
     code = (
-        "import sys; from rapt.baselines import ScoreGate, make_detector; make_detector('lstm_vae');"
+        "import sys; from rapt.baselines import ScoreGate, make_detector;"
+        "[make_detector(n) for n in ('iforest', 'deepsvdd', 'lstm_vae', 'patchad')];"
         "print('torch' in sys.modules, 'sklearn' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

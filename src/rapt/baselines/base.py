@@ -64,16 +64,25 @@ def check_config(cfg: Any, **rules: tuple[float, str]) -> None:
 
 
 class BaseDetector:
-    """Shared plumbing: input checks, the normaliser, the not-fitted guard."""
+    """Shared plumbing: input checks, the normaliser, the not-fitted guard, the fit history.
+
+    Fitted attributes end in ``_`` and are set only by ``fit`` (the scikit-learn / PyOD idiom):
+    ``norm_`` (the :class:`Normalizer`), ``dim_names_``, ``history_`` (``train_loss`` per update,
+    ``val_score_mean`` with validation data) and the detector's model, listed in
+    ``_fitted_attrs``. Before ``fit`` they do not exist, and ``score``/``stream`` raise
+    :class:`NotFittedError`.
+    """
 
     name = "base"
+    _fitted_attrs: tuple[str, ...] = ("norm_", "net_")
+    """Attributes ``fit`` sets; all present means fitted."""
+
+    norm_: Normalizer
+    dim_names_: list[str]
+    history_: dict[str, list[float]]
 
     def __init__(self) -> None:
-        self.norm: Normalizer | None = None
-        self.dim_names: list[str] | None = None
-        self.net = None
-        """The fitted torch module (or model); None until ``fit``."""
-        self.history: dict[str, list[float]] = {}
+        pass
 
     # ------------------------------------------------------------------ checks
     def _prepare_fit(self, train: Episodes) -> list[np.ndarray]:
@@ -88,20 +97,27 @@ class BaseDetector:
                 f"{self.name}.fit: {train.source} has {int(train.labels.sum())} anomalous episodes; "
                 "baselines train on nominal episodes only (pass train.nominal())"
             )
-        self.norm = Normalizer.fit(train.obs)
-        self.dim_names = list(train.dim_names)
-        return [self.norm(o) for o in train.obs]
+        self.norm_ = Normalizer.fit(train.obs)
+        self.dim_names_ = list(train.dim_names)
+        return [self.norm_(o) for o in train.obs]
+
+    def _record_fit(self, losses: list[float], val: Episodes | None) -> None:
+        """The fit history (call last in ``fit``, once the model's attributes are set)."""
+        self.history_ = {"train_loss": losses}
+        if val is not None:
+            self.history_["val_score_mean"] = [float(np.mean(np.concatenate(self.score(val))))]
+
+    @property
+    def is_fitted(self) -> bool:
+        return all(a in vars(self) for a in self._fitted_attrs)
 
     def _require_fitted(self, what: str) -> Normalizer:
-        if self.norm is None or not self._fitted():
+        if not self.is_fitted:
             raise NotFittedError(
-                f"{self.name}: {what}() needs a fitted detector; call "
-                f"make_detector({self.name!r}).fit(nominal_train) first"
+                f"{self.name} is not fitted: call fit() first, e.g. "
+                f"make_detector({self.name!r}).fit(nominal_train), before {what}()"
             )
-        return self.norm
-
-    def _fitted(self) -> bool:
-        return self.net is not None
+        return self.norm_
 
     def _normalised(self, episodes: Episodes) -> list[np.ndarray]:
         norm = self._require_fitted("score")
@@ -117,7 +133,7 @@ class BaseDetector:
         return [norm(o) for o in episodes.obs]
 
     def __repr__(self) -> str:
-        state = "fitted" if self.norm is not None and self._fitted() else "not fitted"
+        state = "fitted" if self.is_fitted else "not fitted"
         return f"{type(self).__name__}({getattr(self, 'config', None)!r}, {state})"
 
 

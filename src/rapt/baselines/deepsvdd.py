@@ -88,31 +88,24 @@ class DeepSVDDConfig:
         return cls(hidden=(128, 64), updates=150, batch_size=128, center_windows=2048)
 
 
-def _build(in_dim: int, cfg: DeepSVDDConfig):
-    import torch.nn as nn
-
-    layers: list[nn.Module] = []
-    prev = in_dim
-    for h in cfg.hidden:
-        layers += [nn.Linear(prev, h, bias=False), nn.LeakyReLU(cfg.negative_slope)]
-        prev = h
-    layers.append(nn.Linear(prev, cfg.rep_dim, bias=False))
-    return nn.Sequential(*layers)
-
-
 class DeepSVDDDetector(BaseDetector):
-    """One-class Deep SVDD over flattened windows; see the module docstring."""
+    """One-class Deep SVDD over flattened windows; see the module docstring.
+
+    Fitted: ``net_`` (phi, frozen) and ``center_`` (c, (rep_dim,)), besides the base's."""
 
     name = "deepsvdd"
     config_class = DeepSVDDConfig
+    _fitted_attrs = ("norm_", "net_", "center_")
 
     def __init__(self, config: DeepSVDDConfig | None = None) -> None:
         super().__init__()
         self.config = config or DeepSVDDConfig()
-        self.center = None
 
     def fit(self, train: Episodes, val: Episodes | None = None, seed: int = 0) -> DeepSVDDDetector:
         import torch
+
+        from rapt.baselines.nets import deepsvdd_mlp
+        from rapt.baselines.training import freeze, train_updates
 
         cfg = self.config
         z = self._prepare_fit(train)
@@ -120,29 +113,22 @@ class DeepSVDDDetector(BaseDetector):
         rng = np.random.default_rng(seed)
         torch.manual_seed(seed)
         in_dim = cfg.window * train.obs_dim
-        net = _build(in_dim, cfg)
+        net = deepsvdd_mlp(in_dim, cfg.hidden, cfg.rep_dim, cfg.negative_slope)
         with torch.no_grad():
             x0 = torch.from_numpy(pool.sample(rng, cfg.center_windows).reshape(-1, in_dim))
             c = net(x0).mean(0)
             small = c.abs() < cfg.eps
             c[small & (c < 0)] = -cfg.eps
             c[small & (c >= 0)] = cfg.eps
-        opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        losses = []
-        for _ in range(cfg.updates):
+
+        def batch_loss():
             x = torch.from_numpy(pool.sample(rng, cfg.batch_size).reshape(-1, in_dim))
-            loss = ((net(x) - c) ** 2).sum(1).mean()
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            losses.append(loss.item())
-        net.eval()
-        for p in net.parameters():
-            p.requires_grad_(False)
-        self.net, self.center = net, c
-        self.history = {"train_loss": losses}
-        if val is not None:
-            self.history["val_score_mean"] = [float(np.mean(np.concatenate(self.score(val))))]
+            return ((net(x) - c) ** 2).sum(1).mean()
+
+        opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        losses = train_updates(net, batch_loss, opt, cfg.updates)
+        self.net_, self.center_ = freeze(net), c
+        self._record_fit(losses, val)
         return self
 
     def score(self, episodes: Episodes) -> list[np.ndarray]:
@@ -159,13 +145,13 @@ class DeepSVDDDetector(BaseDetector):
                     x = torch.from_numpy(
                         np.ascontiguousarray(win[a : a + chunk]).reshape(-1, w * e.shape[1])
                     )
-                    s[a : a + chunk] = ((self.net(x) - self.center) ** 2).sum(1).numpy()
+                    s[a : a + chunk] = ((self.net_(x) - self.center_) ** 2).sum(1).numpy()
                 out.append(s)
         return out
 
     def stream(self) -> DeepSVDDStream:
         norm = self._require_fitted("stream")
-        return DeepSVDDStream(norm, self.net, self.center, self.config.window)
+        return DeepSVDDStream(norm, self.net_, self.center_, self.config.window)
 
 
 class DeepSVDDStream:

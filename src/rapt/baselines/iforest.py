@@ -128,15 +128,11 @@ class IForestDetector(BaseDetector):
 
     name = "iforest"
     config_class = IForestConfig
+    _fitted_attrs = ("norm_", "forest_", "packed_")
 
     def __init__(self, config: IForestConfig | None = None) -> None:
         super().__init__()
         self.config = config or IForestConfig()
-        self.forest = None
-        self._packed: _PackedForest | None = None
-
-    def _fitted(self) -> bool:
-        return self.forest is not None
 
     def fit(self, train: Episodes, val: Episodes | None = None, seed: int = 0) -> IForestDetector:
         from sklearn.ensemble import IsolationForest
@@ -154,13 +150,13 @@ class IForestDetector(BaseDetector):
             n_jobs=1,
         )
         forest.fit(feats)
-        self.forest = forest
-        self._packed = _PackedForest(forest)
+        self.forest_ = forest
+        self.packed_ = _PackedForest(forest)
+        self.history_ = {}
         return self
 
     def score(self, episodes: Episodes) -> list[np.ndarray]:
         z = self._normalised(episodes)
-        assert self.forest is not None
         out = np.empty(sum(len(e) for e in z), np.float64)
         pending: list[np.ndarray] = []
         done = queued = 0
@@ -169,7 +165,7 @@ class IForestDetector(BaseDetector):
             nonlocal done, queued
             if pending:
                 feats = np.concatenate(pending)
-                out[done : done + len(feats)] = -self.forest.score_samples(feats)
+                out[done : done + len(feats)] = -self.forest_.score_samples(feats)
                 done, queued = done + len(feats), 0
                 pending.clear()
 
@@ -183,8 +179,7 @@ class IForestDetector(BaseDetector):
 
     def stream(self) -> IForestStream:
         norm = self._require_fitted("stream")
-        assert self._packed is not None
-        return IForestStream(norm, self._packed, self.config.use_diff)
+        return IForestStream(norm, self.packed_, self.config.use_diff)
 
 
 class IForestStream:

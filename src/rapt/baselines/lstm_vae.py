@@ -102,34 +102,6 @@ class LSTMVAEConfig:
         )
 
 
-def _module(obs_dim: int, cfg: LSTMVAEConfig):
-    import torch
-    import torch.nn as nn
-
-    from rapt.model.network import soft_clamp
-
-    class LSTMVAE(nn.Module):
-        def __init__(self) -> None:
-            super().__init__()
-            self.lstm = nn.LSTM(obs_dim, cfg.hidden, batch_first=True)
-            self.to_z = nn.Linear(cfg.hidden, 2 * cfg.latent)
-            self.dec1 = nn.Linear(cfg.latent, cfg.decoder_hidden)
-            self.dec2 = nn.Linear(cfg.decoder_hidden, 2 * obs_dim)
-
-        def decode(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-            mu, raw = self.dec2(torch.tanh(self.dec1(z))).chunk(2, dim=-1)
-            return mu, soft_clamp(raw, cfg.logvar_min, cfg.logvar_max)
-
-        def forward(self, x: torch.Tensor, sample: bool):
-            h, _ = self.lstm(x)
-            mu_z, lv_z = self.to_z(h).chunk(2, dim=-1)
-            z = mu_z + torch.randn_like(mu_z) * torch.exp(0.5 * lv_z) if sample else mu_z
-            mu_x, lv_x = self.decode(z)
-            return mu_x, lv_x, mu_z, lv_z
-
-    return LSTMVAE()
-
-
 def _sample_windows(z: list[np.ndarray], rng: np.random.Generator, cfg: LSTMVAEConfig):
     """(B, span, D) inputs and (B, span) loss mask; short episodes are zero-padded and masked."""
     span = cfg.burn_in + cfg.window
@@ -150,7 +122,9 @@ def _sample_windows(z: list[np.ndarray], rng: np.random.Generator, cfg: LSTMVAEC
 
 
 class LSTMVAEDetector(BaseDetector):
-    """Causal LSTM-VAE scored by the decoder NLL at the posterior mean; see the module docstring."""
+    """Causal LSTM-VAE scored by the decoder NLL at the posterior mean; see the module docstring.
+
+    Fitted: ``net_`` (:class:`rapt.baselines.nets.LSTMVAE`, frozen), besides the base's."""
 
     name = "lstm_vae"
     config_class = LSTMVAEConfig
@@ -162,6 +136,8 @@ class LSTMVAEDetector(BaseDetector):
     def fit(self, train: Episodes, val: Episodes | None = None, seed: int = 0) -> LSTMVAEDetector:
         import torch
 
+        from rapt.baselines.nets import LSTMVAE
+        from rapt.baselines.training import freeze, train_updates
         from rapt.model.network import gaussian_nll
 
         cfg = self.config
@@ -169,14 +145,11 @@ class LSTMVAEDetector(BaseDetector):
         rng = np.random.default_rng(seed)
         torch.manual_seed(seed)
         gen = torch.Generator().manual_seed(seed)
-        net = _module(train.obs_dim, cfg)
-        opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        sched = torch.optim.lr_scheduler.CosineAnnealingLR(
-            opt, max(cfg.updates, 1), eta_min=0.1 * cfg.lr
-        )
+        net = LSTMVAE(train.obs_dim, cfg.hidden, cfg.latent, cfg.decoder_hidden, cfg.logvar_min,
+                      cfg.logvar_max)  # fmt: skip
         d = train.obs_dim
-        losses = []
-        for _ in range(cfg.updates):
+
+        def batch_loss():
             xb, mb = _sample_windows(z, rng, cfg)
             x, m = torch.from_numpy(xb), torch.from_numpy(mb)
             h, _ = net.lstm(x)
@@ -185,20 +158,15 @@ class LSTMVAEDetector(BaseDetector):
             mu_x, lv_x = net.decode(mu_z + eps * torch.exp(0.5 * lv_z))
             nll = gaussian_nll(x, mu_x, lv_x).sum(-1)
             kl = 0.5 * (mu_z**2 + lv_z.exp() - 1.0 - lv_z).sum(-1)
-            loss = (((nll + cfg.beta * kl) / d) * m).sum() / m.sum().clamp_min(1.0)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
-            opt.step()
-            sched.step()
-            losses.append(loss.item())
-        net.eval()
-        for p in net.parameters():
-            p.requires_grad_(False)
-        self.net = net
-        self.history = {"train_loss": losses}
-        if val is not None:
-            self.history["val_score_mean"] = [float(np.mean(np.concatenate(self.score(val))))]
+            return (((nll + cfg.beta * kl) / d) * m).sum() / m.sum().clamp_min(1.0)
+
+        opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(
+            opt, max(cfg.updates, 1), eta_min=0.1 * cfg.lr
+        )
+        losses = train_updates(net, batch_loss, opt, cfg.updates, cfg.grad_clip, sched)
+        self.net_ = freeze(net)
+        self._record_fit(losses, val)
         return self
 
     def score(self, episodes: Episodes) -> list[np.ndarray]:
@@ -222,8 +190,8 @@ class LSTMVAEDetector(BaseDetector):
                     for b, i in enumerate(idx):  # zero padding after an end never reaches back
                         x[b, : max(0, min(t1, len(z[i])) - t0)] = z[i][t0:t1]
                     xt = torch.from_numpy(x)
-                    h, state = self.net.lstm(xt, state)
-                    mu_x, lv_x = self.net.decode(self.net.to_z(h)[..., : self.config.latent])
+                    h, state = self.net_.lstm(xt, state)
+                    mu_x, lv_x = self.net_.decode(self.net_.to_z(h)[..., : self.config.latent])
                     s = gaussian_nll(xt, mu_x, lv_x).mean(-1).numpy()
                     for b, i in enumerate(idx):
                         n = max(0, min(t1, len(z[i])) - t0)
@@ -232,7 +200,7 @@ class LSTMVAEDetector(BaseDetector):
 
     def stream(self) -> LSTMVAEStream:
         norm = self._require_fitted("stream")
-        return LSTMVAEStream(norm, self.net, self.config)
+        return LSTMVAEStream(norm, self.net_, self.config)
 
 
 class LSTMVAEStream:

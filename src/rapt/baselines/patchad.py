@@ -158,188 +158,10 @@ class PatchADConfig:
         )
 
 
-def _modules(obs_dim: int, cfg: PatchADConfig):
-    import torch
-    import torch.nn as nn
-    import torch.nn.functional as F
-
-    n_channels = min(obs_dim, cfg.channels)
-    w, d, sizes = cfg.window, cfg.d_model, cfg.patch_sizes
-
-    class TokenMixer(nn.Module):
-        """Per-scale MLPs over the tokens of every scale at once: one masked (block-diagonal)
-        weight per layer, so tokens of different scales never mix."""
-
-        def __init__(self, counts: list[int]) -> None:
-            super().__init__()
-            hidden = [cfg.expansion * n for n in counts]
-            n_in, n_hid = sum(counts), sum(hidden)
-            mask = torch.zeros(n_hid, n_in)
-            a = b = 0
-            for n, h in zip(counts, hidden):
-                mask[b : b + h, a : a + n] = 1.0
-                a, b = a + n, b + h
-            self.register_buffer("mask", mask)
-            self.fc1, self.fc2 = nn.Linear(n_in, n_hid), nn.Linear(n_hid, n_in)
-            with torch.no_grad():  # each block initialised as its own Linear(n, h) would be
-                a = b = 0
-                for n, h in zip(counts, hidden):
-                    self.fc1.weight[b : b + h, a : a + n].uniform_(-(n**-0.5), n**-0.5)
-                    self.fc2.weight[a : a + n, b : b + h].uniform_(-(h**-0.5), h**-0.5)
-                    a, b = a + n, b + h
-
-        def forward(self, x: torch.Tensor) -> torch.Tensor:
-            h = F.gelu(F.linear(x, self.fc1.weight * self.mask, self.fc1.bias))
-            return F.linear(h, self.fc2.weight * self.mask.T, self.fc2.bias)
-
-    def mlp(width: int, hidden: int) -> nn.Module:
-        return nn.Sequential(nn.Linear(width, hidden), nn.GELU(), nn.Linear(hidden, width))
-
-    class MixerBlock(nn.Module):
-        """x (B, C, L, d): mix tokens (within each scale), then channels, then features."""
-
-        def __init__(self, counts: list[int]) -> None:
-            super().__init__()
-            self.norm_tok, self.tok = nn.LayerNorm(d), TokenMixer(counts)
-            self.norm_ch, self.ch = nn.LayerNorm(d), mlp(n_channels, cfg.channel_hidden)
-            self.norm_feat, self.feat = nn.LayerNorm(d), mlp(d, cfg.expansion * d)
-
-        def forward(self, x: torch.Tensor, keep: torch.Tensor | None = None) -> torch.Tensor:
-            x = x + self.tok(self.norm_tok(x).transpose(-1, -2).contiguous()).transpose(-1, -2)
-            if keep is not None:  # channel and feature mixers act per token: keep only these
-                x = x[:, :, keep, :]
-            x = x + self.ch(self.norm_ch(x).permute(0, 2, 3, 1).contiguous()).permute(0, 3, 1, 2)
-            return x + self.feat(self.norm_feat(x))
-
-    class Encoder(nn.Module):
-        """One view (inter or intra) over all scales: per-scale embeddings, Mixer blocks, head."""
-
-        def __init__(self, inter: bool) -> None:
-            super().__init__()
-            self.inter = inter
-            # inter: tokens = patches (n = w / p of them), values = the p steps of a patch;
-            # intra: tokens = in-patch positions (p), values = that position in each patch (n)
-            counts = [w // p if inter else p for p in sizes]
-            values = [p if inter else w // p for p in sizes]
-            self.embed = nn.ModuleList([nn.Linear(v, d) for v in values])
-            self.pos = nn.Parameter(torch.randn(sum(counts), d) * 0.02)
-            self.blocks = nn.ModuleList([MixerBlock(counts) for _ in range(cfg.n_layers)])
-            self.proj = nn.Linear(d, d)
-            self.counts = counts
-            # the token holding the window's last step, per scale: last patch / last position
-            self.register_buffer("last", torch.tensor(np.cumsum(counts) - 1, dtype=torch.long))
-            # row order of the intra block-diagonal embedding: time tau = j + k p <- row j n + k
-            perms = []
-            for p in sizes:
-                tau = np.arange(w)
-                perms.append((tau % p) * (w // p) + tau // p)
-            self._perms = [torch.as_tensor(q, dtype=torch.long) for q in perms]
-            self._cached: tuple[torch.Tensor, torch.Tensor] | None = None
-
-        def train(self, mode: bool = True):
-            self._cached = None
-            return super().train(mode)
-
-        def embedding(self) -> tuple[torch.Tensor, torch.Tensor]:
-            """All per-scale patch embeddings as one (W, tokens * d) matrix and its bias.
-
-            Token k of the inter view at scale p applies that scale's Linear(p, d) to steps
-            k p .. k p + p - 1; token j of the intra view applies Linear(n, d) to the steps
-            j, j + p, j + 2p, ... The same weights are shared by every patch (position).
-            """
-            if self._cached is not None:
-                return self._cached
-            mats, biases = [], []
-            for n, emb, perm in zip(self.counts, self.embed, self._perms):
-                block = torch.block_diag(*([emb.weight.T] * n))  # (W, n * d)
-                mats.append(block if self.inter else block[perm])
-                biases.append(emb.bias.repeat(n))
-            out = torch.cat(mats, dim=1), torch.cat(biases) + self.pos.reshape(-1)
-            if not self.training:
-                self._cached = (out[0].detach(), out[1].detach())
-            return out
-
-        def forward(self, x: torch.Tensor, last_only: bool = False) -> torch.Tensor:
-            """x (B, C, W) -> normalised logits (B, C, tokens, d); (B, C, n_scales, d) when
-            ``last_only``, for the tokens of the last time step."""
-            b, c, _ = x.shape
-            if self.training:  # per-scale Linear layers (cheaper to differentiate)
-                parts = []
-                for p, emb in zip(sizes, self.embed):
-                    patches = x.reshape(b, c, w // p, p)
-                    parts.append(emb(patches if self.inter else patches.transpose(-1, -2)))
-                h = torch.cat(parts, dim=2) + self.pos
-            else:  # the same map as one cached matrix
-                mat, bias = self.embedding()
-                h = torch.addmm(bias, x.reshape(b * c, w), mat).view(b, c, -1, d)
-            for i, blk in enumerate(self.blocks):
-                h = blk(h, self.last if last_only and i == len(self.blocks) - 1 else None)
-            return F.layer_norm(h, (d,))
-
-        def split(self, h: torch.Tensor) -> list[torch.Tensor]:
-            return list(torch.split(h, self.counts, dim=2))
-
-    class PatchAD(nn.Module):
-        def __init__(self) -> None:
-            super().__init__()
-            self.inter, self.intra = Encoder(inter=True), Encoder(inter=False)
-            self.mix_in = (
-                nn.Linear(obs_dim, n_channels, bias=False) if obs_dim > n_channels else None
-            )
-
-        def prepare(self, x: torch.Tensor) -> torch.Tensor:
-            """(B, W, D) window -> (B, C, W), instance-normalised when configured."""
-            if self.mix_in is not None:
-                x = self.mix_in(x)
-            x = x.transpose(1, 2)
-            if cfg.instance_norm:
-                x = (x - x.mean(-1, keepdim=True)) / (x.std(-1, keepdim=True) + 1e-5)
-            return x
-
-        def score(self, x: torch.Tensor) -> torch.Tensor:
-            """(B, W, D) windows -> (B,) discrepancy at the last time step."""
-            x = self.prepare(x)
-            lp = F.log_softmax(self.inter(x, last_only=True), -1)
-            ln = F.log_softmax(self.intra(x, last_only=True), -1)
-            skl = ((lp.exp() - ln.exp()) * (lp - ln)).sum(-1)  # KL(P||N) + KL(N||P): (B, C, scales)
-            return skl.sum(-1).mean(-1)
-
-        def loss(self, x: torch.Tensor) -> torch.Tensor:
-            """The training objective, averaged over scales and over every (batch, channel, time)
-            position of the windows.
-
-            Time tau of a window pairs inter token tau // p with intra token tau % p, and over
-            the window every (patch, position) pair occurs exactly once, so the mean over time
-            of KL(A_tau || B_tau) = mean_a sum A log A - sum_f mean_a(A_f) mean_b(log B_f):
-            computed from per-token quantities, without expanding to time steps.
-            """
-
-            def skl_sg(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-                """Mean over time of KL(A || sg B) + KL(sg B || A), gradient into A only.
-
-                a, b: log-probabilities (B, C, tokens_a, d) and (B, C, tokens_b, d)."""
-                b = b.detach()
-                pa, pb = a.exp(), b.exp()
-                kl_ab = (pa * a).sum(-1).mean(-1) - (pa.mean(2) * b.mean(2)).sum(-1)
-                kl_ba = (pb * b).sum(-1).mean(-1) - (pb.mean(2) * a.mean(2)).sum(-1)
-                return (kl_ab + kl_ba).mean()
-
-            x = self.prepare(x)
-            h_inter, h_intra = self.inter(x), self.intra(x)
-            cont = proj = x.new_zeros(())
-            for hp, hn in zip(self.inter.split(h_inter), self.intra.split(h_intra)):
-                lp, ln = F.log_softmax(hp, -1), F.log_softmax(hn, -1)
-                lpp = F.log_softmax(self.inter.proj(hp), -1)
-                lnp = F.log_softmax(self.intra.proj(hn), -1)
-                cont = cont + skl_sg(ln, lp) + (-1.0 if cfg.push else 1.0) * skl_sg(lp, ln)
-                proj = proj + skl_sg(lpp, ln) + skl_sg(lnp, lp)
-            return ((1 - cfg.proj_weight) * cont + cfg.proj_weight * proj) / len(sizes)
-
-    return PatchAD()
-
-
 class PatchADDetector(BaseDetector):
-    """PatchAD inter/intra-patch representation discrepancy; see the module docstring."""
+    """PatchAD inter/intra-patch representation discrepancy; see the module docstring.
+
+    Fitted: ``net_`` (:class:`rapt.baselines.nets.PatchAD`, frozen), besides the base's."""
 
     name = "patchad"
     config_class = PatchADConfig
@@ -351,28 +173,22 @@ class PatchADDetector(BaseDetector):
     def fit(self, train: Episodes, val: Episodes | None = None, seed: int = 0) -> PatchADDetector:
         import torch
 
+        from rapt.baselines.nets import PatchAD
+        from rapt.baselines.training import freeze, train_updates
+
         cfg = self.config
         z = self._prepare_fit(train)
         pool = WindowPool(z, cfg.window)
         rng = np.random.default_rng(seed)
         torch.manual_seed(seed)
-        net = _modules(train.obs_dim, cfg)
+        net = PatchAD(train.obs_dim, cfg)
         opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        losses = []
-        for _ in range(cfg.updates):
-            loss = net.loss(torch.from_numpy(pool.sample(rng, cfg.batch_size)))
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
-            opt.step()
-            losses.append(loss.item())
-        net.eval()
-        for p in net.parameters():
-            p.requires_grad_(False)
-        self.net = net
-        self.history = {"train_loss": losses}
-        if val is not None:
-            self.history["val_score_mean"] = [float(np.mean(np.concatenate(self.score(val))))]
+        losses = train_updates(
+            net, lambda: net.loss(torch.from_numpy(pool.sample(rng, cfg.batch_size))), opt,
+            cfg.updates, cfg.grad_clip,
+        )  # fmt: skip
+        self.net_ = freeze(net)
+        self._record_fit(losses, val)
         return self
 
     def score(self, episodes: Episodes) -> list[np.ndarray]:
@@ -386,7 +202,7 @@ class PatchADDetector(BaseDetector):
                 win = causal_windows(e, w)
                 s = np.empty(len(e), np.float64)
                 for a in range(0, len(e), chunk):
-                    s[a : a + chunk] = self.net.score(
+                    s[a : a + chunk] = self.net_.score(
                         torch.from_numpy(np.ascontiguousarray(win[a : a + chunk]))
                     ).numpy()
                 out.append(s)
@@ -394,7 +210,7 @@ class PatchADDetector(BaseDetector):
 
     def stream(self) -> PatchADStream:
         norm = self._require_fitted("stream")
-        return PatchADStream(norm, self.net, self.config.window)
+        return PatchADStream(norm, self.net_, self.config.window)
 
 
 class PatchADStream:

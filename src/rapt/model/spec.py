@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING, Literal, Union
+from typing import TYPE_CHECKING, Literal
 
 from rapt.errors import CheckpointError
 
@@ -166,7 +166,7 @@ class GaussianHead:
     params: tuple[Param, ...] = ()
 
 
-Layer = Union[Linear, LayerNorm, ResBlock, GRUCell, GaussianHead]
+Layer = Linear | LayerNorm | ResBlock | GRUCell | GaussianHead
 
 
 @dataclass(frozen=True)
