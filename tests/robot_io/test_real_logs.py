@@ -12,15 +12,32 @@ import json
 import os
 import shutil
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from .conftest import rapt
+
+def cli(*args):
+    """Run a rapt command in this process (the other robot tests run the CLI in a subprocess)."""
+    from typer.testing import CliRunner
+
+    from rapt.cli.main import app
+
+    r = CliRunner().invoke(app, [str(a) for a in args])
+    if r.exception is not None and not isinstance(r.exception, SystemExit):
+        raise r.exception
+    # the fields of a CompletedProcess; the runner mixes stderr into the output
+    return SimpleNamespace(returncode=r.exit_code, stdout=r.output, stderr="")
+
 
 pytest.importorskip("rosbags")
 
-REAL = Path(os.environ.get("RAPT_REAL_LOGS", Path(__file__).resolve().parents[2].parent / "shared/data/real_logs"))
+REAL = Path(
+    os.environ.get(
+        "RAPT_REAL_LOGS", Path(__file__).resolve().parents[2].parent / "shared/data/real_logs"
+    )
+)
 JACKAL, HUSKY = REAL / "jackal_test2.bag", REAL / "husky_test1.bag"
 if not JACKAL.is_file():
     pytest.skip(f"real logs not found in {REAL} (set RAPT_REAL_LOGS)", allow_module_level=True)
@@ -61,11 +78,11 @@ def jackal_yaml(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def jackal_trained(jackal_yaml, tmp_path_factory):
-    """'rapt train' on the first 40 s of the Jackal log (5-s pieces), through the CLI."""
+    """'rapt train' on the first 40 s of the Jackal log (5-s pieces)."""
     out = tmp_path_factory.mktemp("jackal") / "ckpt"
-    r = rapt(
+    r = cli(
         "train", JACKAL, "-m", jackal_yaml, "--end", TRAIN_END_S, "--chunk-s", 5,
-        "--preset", "tiny", "--max-updates", 300, "--window", 32, "--seed", 0, "-o", out,
+        "--preset", "tiny", "--max-updates", 200, "--window", 32, "--seed", 0, "-o", out,
     )  # fmt: skip
     assert r.returncode == 0, r.stdout + r.stderr
     return out, r.stdout
@@ -76,7 +93,7 @@ def jackal_ckpt(jackal_trained, jackal_yaml, tmp_path_factory):
     """The trained monitor recalibrated on the same 40 s with 'rapt calibrate-logs'."""
     out = tmp_path_factory.mktemp("jackal_cal") / "ckpt"
     rep = out.parent / "cal.json"
-    r = rapt(
+    r = cli(
         "calibrate-logs", jackal_trained[0], JACKAL, "-m", jackal_yaml, "--end", TRAIN_END_S,
         "--mode", "envelope", "--persistence", "3/5", "--chunk-s", 5, "--out", out, "--json", rep,
     )  # fmt: skip
@@ -103,12 +120,23 @@ def test_standard_imu_messages_map_to_their_components(jackal_yaml):
         {
             "observation": [
                 {"names": "w_{axis}", "topic": "/imu/data", "field": "angular_velocity"},
-                {"names": "g_{axis}", "topic": "/imu/data", "field": "orientation",
-                 "convert": "gravity_from_quat_xyzw"},
-                {"names": "h_{axis}", "topic": "/imu/data", "convert": "gravity_from_quat_xyzw",
-                 "fields": ["orientation.x", "orientation.y", "orientation.z", "orientation.w"]},
-                {"names": "twist_{axis}", "topic": "/jackal_velocity_controller/odom",
-                 "field": "twist.twist.angular"},
+                {
+                    "names": "g_{axis}",
+                    "topic": "/imu/data",
+                    "field": "orientation",
+                    "convert": "gravity_from_quat_xyzw",
+                },
+                {
+                    "names": "h_{axis}",
+                    "topic": "/imu/data",
+                    "convert": "gravity_from_quat_xyzw",
+                    "fields": ["orientation.x", "orientation.y", "orientation.z", "orientation.w"],
+                },
+                {
+                    "names": "twist_{axis}",
+                    "topic": "/jackal_velocity_controller/odom",
+                    "field": "twist.twist.angular",
+                },
             ]
         }  # fmt: skip
     )
@@ -142,8 +170,11 @@ def test_header_stamps_are_the_default_clock_and_resampling_is_reported(jackal_y
         "rate_hz": 50,
         "observation": [
             {"names": "w_{axis}", "topic": "/imu/data", "field": "angular_velocity"},
-            {"names": ["v", "wz"], "topic": "/husky_velocity_controller/odom",
-             "fields": ["twist.twist.linear.x", "twist.twist.angular.z"]},
+            {
+                "names": ["v", "wz"],
+                "topic": "/husky_velocity_controller/odom",
+                "fields": ["twist.twist.linear.x", "twist.twist.angular.z"],
+            },
         ],  # fmt: skip
         "max_gap_ms": 250,  # the odometry comes at 10 Hz
     }
@@ -176,8 +207,9 @@ def test_train_from_one_log_chunks_it_and_reports_the_split_in_minutes(jackal_tr
 
     out, stdout = jackal_trained
     assert "8 nominal episodes (2000 steps)" in stdout
-    assert "split: train 0.50 min (6 pieces), validation 0.08 min (1), calibration 0.08 min" in " ".join(
-        stdout.split()
+    assert (
+        "split: train 0.50 min (6 pieces), validation 0.08 min (1), calibration 0.08 min"
+        in " ".join(stdout.split())
     )
     schema = Checkpoint.load(out).channel_schema()
     assert [c.role for c in schema.channels] == ["gyro"] * 3 + ["gravity"] * 3 + ["command"] * 2
@@ -193,17 +225,27 @@ def test_calibrate_logs_keeps_the_gate_settings_it_is_not_given(jackal_ckpt, jac
 
     ck = tmp_path / "ck"
     shutil.copytree(jackal_ckpt[0], ck)
-    r = rapt("calibrate-logs", ck, JACKAL, "-m", jackal_yaml, "--end", 40, "--no-range",
+    r = cli("calibrate-logs", ck, JACKAL, "-m", jackal_yaml, "--end", 40, "--no-range",
              "--chunk-s", 5)  # fmt: skip
     assert r.returncode == 0, r.stderr
     cfg = Calibration.from_dict(Checkpoint.load(ck).calibration).config
-    assert (cfg.use_range, cfg.persistence_k, cfg.persistence_n, cfg.mode) == (False, 3, 5, "envelope")
-    r = rapt("calibrate-logs", ck, JACKAL, "-m", jackal_yaml, "--end", 40, "--chunk-s", 5)
+    assert (cfg.use_range, cfg.persistence_k, cfg.persistence_n, cfg.mode) == (
+        False,
+        3,
+        5,
+        "envelope",
+    )
+    r = cli("calibrate-logs", ck, JACKAL, "-m", jackal_yaml, "--end", 40, "--chunk-s", 5)
     assert r.returncode == 0, r.stderr
     assert "(kept)" in r.stdout
     cfg = Calibration.from_dict(Checkpoint.load(ck).calibration).config
-    assert (cfg.use_range, cfg.persistence_k, cfg.persistence_n, cfg.mode) == (False, 3, 5, "envelope")
-    r = rapt("calibrate-logs", ck, JACKAL, "-m", jackal_yaml, "--persistence", "3")
+    assert (cfg.use_range, cfg.persistence_k, cfg.persistence_n, cfg.mode) == (
+        False,
+        3,
+        5,
+        "envelope",
+    )
+    r = cli("calibrate-logs", ck, JACKAL, "-m", jackal_yaml, "--persistence", "3")
     assert r.returncode != 0 and "write K/N" in r.stderr + r.stdout
 
 
@@ -213,7 +255,7 @@ def test_calibrate_from_logs_applies_every_gate_option(jackal_trained, jackal_ya
     from rapt.checkpoint import Checkpoint
 
     out = tmp_path / "ck"
-    r = rapt(
+    r = cli(
         "calibrate", jackal_trained[0], JACKAL, "--from-logs", "-m", jackal_yaml, "--end", 40,
         "--mode", "envelope", "--no-range", "--persistence", "3/5", "--warmup", 7, "--latch",
         "--k-local", 6, "--out", out,
@@ -222,7 +264,7 @@ def test_calibrate_from_logs_applies_every_gate_option(jackal_trained, jackal_ya
     cfg = Calibration.from_dict(Checkpoint.load(out).calibration).config
     assert (cfg.use_range, cfg.persistence_k, cfg.persistence_n, cfg.warmup_steps, cfg.latch,
             cfg.k_local, cfg.mode) == (False, 3, 5, 7, True, 6.0, "envelope")  # fmt: skip
-    r = rapt("calibrate", jackal_trained[0], JACKAL, "-m", jackal_yaml, "--out", tmp_path / "x")
+    r = cli("calibrate", jackal_trained[0], JACKAL, "-m", jackal_yaml, "--out", tmp_path / "x")
     assert r.returncode != 0 and "--from-logs" in r.stdout + r.stderr
 
 
@@ -232,7 +274,7 @@ def test_score_drift_and_monitor_on_the_whole_log(jackal_ckpt, jackal_yaml, tmp_
 
     ck = jackal_ckpt[0]
     ann, summ = tmp_path / "ann.mcap", tmp_path / "s.json"
-    r = rapt("score", ck, JACKAL, "-m", jackal_yaml, "-o", ann, "--json", summ)
+    r = cli("score", ck, JACKAL, "-m", jackal_yaml, "-o", ann, "--json", summ)
     assert r.returncode == 0, r.stderr
     s = json.loads(summ.read_text())
     assert s["gaps"] == 0 and s["clocks"]["/imu/data"] == "header.stamp"
@@ -240,15 +282,15 @@ def test_score_drift_and_monitor_on_the_whole_log(jackal_ckpt, jackal_yaml, tmp_
     v = read_verdicts(ann)
     assert len(v["risk"]) == s["steps"]
     assert int(np.sum(v["is_anomaly"])) == s["anomalous_steps"]
-    r = rapt("drift", ck, JACKAL, "-m", jackal_yaml, "-o", tmp_path / "drift")
+    r = cli("drift", ck, JACKAL, "-m", jackal_yaml, "-o", tmp_path / "drift")
     assert r.returncode == 0, r.stderr
     d = json.loads((tmp_path / "drift" / "drift.json").read_text())
     assert d["anomalous_fraction"] == pytest.approx(s["anomalous_fraction"], abs=1e-9)
     assert set(d["groups"]) >= {"imu", "imu/gyro", "imu/gravity", "base"}
-    r = rapt("drift", ck, JACKAL, "-m", jackal_yaml, "--end", 30, "-o", tmp_path / "d30")
+    r = cli("drift", ck, JACKAL, "-m", jackal_yaml, "--end", 30, "-o", tmp_path / "d30")
     d30 = json.loads((tmp_path / "d30" / "drift.json").read_text())
     assert d30["groups"]["imu"]["trend_per_hour"] is None and "no trend" in d30["trend_note"]
-    r = rapt("monitor", ck, "--replay", JACKAL, "-m", jackal_yaml, "--start", 45)
+    r = cli("monitor", ck, "--replay", JACKAL, "-m", jackal_yaml, "--start", 45)
     assert r.returncode == 0, r.stderr
     last = " ".join(r.stdout.split())
     assert "steps anomalous" in last and "from 45.00 s" in last

@@ -89,3 +89,59 @@ def test_no_usable_segment_says_why():
         resample(
             _streams(m, np.arange(0, 100 * MS, 2 * MS), np.arange(0, 100 * MS, 20 * MS)), m, 0.02
         )
+
+
+def test_end_of_log_after_one_source_stops_is_not_a_gap():
+    """/slow stops at 1.5 s and /fast goes on to 2 s: no gap, a 0.5 s unscored tail named."""
+    m = _mapping(min_segment_steps=5)
+    fast = np.arange(0, 2000 * MS, 2 * MS)
+    slow = np.arange(0, 1500 * MS + 1, 20 * MS)
+    r = resample(_streams(m, fast, slow), m, 0.02)
+    assert not r.gaps and len(r.tick_ns) == 1
+    assert r.unscored_tail_s == pytest.approx(0.498, abs=0.021) and r.ended_first == "/slow"
+    assert r.summary()["gap_seconds"] == 0.0
+
+
+def test_window_and_per_source_repeats_are_reported():
+    """start/end cut the ticks (seconds from the first message); a 25 Hz source repeats 1/2."""
+    m = _mapping(min_segment_steps=5)
+    fast = np.arange(0, 2000 * MS, 2 * MS)
+    slow = np.arange(0, 2000 * MS, 40 * MS)
+    r = resample(_streams(m, fast, slow), mapping_from_dict({**_dict(), "max_gap_ms": 60}), 0.02,
+                 start_s=0.5, end_s=1.5)  # fmt: skip
+    assert r.seconds(r.tick_ns[0][0]) == pytest.approx(0.5)
+    assert r.seconds(r.tick_ns[0][-1]) == pytest.approx(1.5)
+    by_topic = {u["topic"]: u for u in r.sources.values()}
+    assert by_topic["/slow"]["duplicated_fraction"] == pytest.approx(0.5, abs=0.03)
+    assert by_topic["/fast"]["dropped_fraction"] == pytest.approx(0.9, abs=0.01)
+    with pytest.raises(DataError, match="--start 1.5 s is not before --end 1 s"):
+        resample(_streams(m, fast, slow), m, 0.02, start_s=1.5, end_s=1.0)
+
+
+def _dict():
+    return {
+        "observation": [
+            {"names": ["fast"], "topic": "/fast", "field": "v"},
+            {"names": ["slow"], "topic": "/slow", "field": "v"},
+            {"names": ["slow_prev"], "topic": "/slow", "field": "v", "lag": 1},
+        ]
+    }
+
+
+def test_gap_report_lists_the_first_gaps_and_counts_the_rest():
+    """14 gaps: the report prints 10 and says "... and 4 more", with the clock used."""
+    from rich.console import Console
+
+    from rapt.cli.robot import print_log_report
+
+    m = _mapping(min_segment_steps=2)
+    fast = np.arange(0, 3000 * MS, 2 * MS)
+    slow = np.arange(0, 3000 * MS, 20 * MS)
+    slow = slow[(slow // MS) % 200 < 100]  # silent for 100 ms of every 200 ms
+    r = resample(_streams(m, fast, slow), m, 0.02)
+    assert len(r.gaps) == 14  # the 15th silence is the end of the log, not a gap
+    con = Console(record=True, width=200)
+    print_log_report(r, console=con)
+    text = con.export_text()
+    assert text.count("  gap ") == 10 and "... and 4 more gap(s)" in text
+    assert "/slow log" in text and "try 'clock: header'" in text

@@ -126,7 +126,9 @@ def recalibration_config(ckpt, **given):
     changes = {k: v for k, v in given.items() if v is not None}
     unknown = sorted(set(changes) - known)
     if unknown:  # an option this GateConfig cannot take would be dropped silently
-        raise ConfigError(f"gate option(s) {unknown} are not gate settings here; known: {sorted(known)}")
+        raise ConfigError(
+            f"gate option(s) {unknown} are not gate settings here; known: {sorted(known)}"
+        )
     return replace(base, **changes), sorted(changes)
 
 
@@ -349,7 +351,9 @@ def episodes_for_training(data: list[Path], mapping, chunk_s, start, end):
         schema = got.mapping.channel_schema(got.episodes.dim_names)
         return got.episodes, schema
     if len(data) != 1:
-        raise ConfigError(f"{len(data)} episode files given; give one (or robot logs with --mapping)")
+        raise ConfigError(
+            f"{len(data)} episode files given; give one (or robot logs with --mapping)"
+        )
     if start is not None or end is not None or chunk_s is not None:
         raise ConfigError(
             "--start, --end and --chunk-s apply to robot logs; episode files are already episodes"

@@ -18,11 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from rapt.monitor.calibrate import calibrate_checkpoint
 from rapt.calibrate.gates import GateConfig, fit_calibration
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
 from rapt.errors import ConfigError, DataError
+from rapt.monitor.calibrate import calibrate_checkpoint
 from rapt.monitor.scorer import Scorer
 
 

@@ -68,7 +68,9 @@ def csv_header_names(path: str | os.PathLike) -> tuple[list[str], list[str] | No
     obs = [h for h in cols if not h.startswith(ACTION_PREFIX)]
     act = [h[len(ACTION_PREFIX) :] for h in cols if h.startswith(ACTION_PREFIX)]
     if not obs:
-        raise DataError(f"{p}: no observation columns in the header {header[:6]}; see docs/robot_io.md")
+        raise DataError(
+            f"{p}: no observation columns in the header {header[:6]}; see docs/robot_io.md"
+        )
     return obs, act or None
 
 

@@ -33,7 +33,7 @@ from rapt.checkpoint import Checkpoint
 from rapt.errors import NotFittedError
 from rapt.explain.groups import body_part, signal_kind
 from rapt.monitor.scorer import Scorer
-from rapt.robot_io.resample import NS, Resampled
+from rapt.robot_io.resample import Resampled
 
 
 def _groups(ckpt: Checkpoint) -> dict[str, list[int]]:
@@ -49,7 +49,9 @@ def _groups(ckpt: Checkpoint) -> dict[str, list[int]]:
         groups.setdefault(part, []).append(i)
         if kind:  # finer groups, e.g. legs/position: a drift in a few sensors is not averaged away
             groups.setdefault(f"{part}/{kind}", []).append(i)
-    return {g: idx for g, idx in groups.items() if not ("/" in g and idx == groups[g.split("/")[0]])}
+    return {
+        g: idx for g, idx in groups.items() if not ("/" in g and idx == groups[g.split("/")[0]])
+    }
 
 
 def drift_report(

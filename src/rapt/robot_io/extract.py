@@ -109,7 +109,9 @@ def _names_at(msg: Any, path: str) -> list[str]:
     """The ``name`` list beside the field at ``path`` (a JointState's joint names)."""
     head = path.rsplit(".", 1)[0] + ".name" if "." in path else "name"
     try:
-        return [str(n) for v in _walk(msg, head) for n in (v if isinstance(v, list | tuple) else [v])]
+        return [
+            str(n) for v in _walk(msg, head) for n in (v if isinstance(v, list | tuple) else [v])
+        ]
     except KeyError as exc:
         raise KeyError(f"'joints:' selects by name but {head!r} is missing ({exc})") from None
 
@@ -125,7 +127,12 @@ def _stamp_ns(msg: Any, path: str) -> int:
     for part in path.split("."):
         st = _get(st, part)
     names = set(_fields_of(st))
-    for sec_key, nsec_key in (("sec", "nanosec"), ("sec", "nsec"), ("secs", "nsecs"), ("seconds", "nanos")):
+    for sec_key, nsec_key in (
+        ("sec", "nanosec"),
+        ("sec", "nsec"),
+        ("secs", "nsecs"),
+        ("seconds", "nanos"),
+    ):
         if sec_key in names and nsec_key in names:
             return int(_get(st, sec_key)) * 1_000_000_000 + int(_get(st, nsec_key))
     raise KeyError(f"{path} is not a time stamp (fields {sorted(names)}); expected sec + nanosec")

@@ -254,7 +254,9 @@ def _limits(value: Any, n: int, key: str, where: str) -> list[tuple[float | None
 
     if isinstance(value, list) and any(isinstance(v, list) for v in value):
         if len(value) != n:
-            raise ConfigError(f"{where}.{key} has {len(value)} pairs for {n} names; give one per name")
+            raise ConfigError(
+                f"{where}.{key} has {len(value)} pairs for {n} names; give one per name"
+            )
         return [pair(v) for v in value]
     return [pair(value)] * n
 
@@ -374,7 +376,9 @@ def _source(d: Any, joints: list[str] | None, where: str) -> Source:
         stamp=stamp,
         role=_role(d, fields, convert, own_joints, where),
         group=None if d.get("group") is None else str(d["group"]),
-        envelope=None if d.get("envelope") is None else _limits(d["envelope"], len(names), "envelope", where),
+        envelope=None
+        if d.get("envelope") is None
+        else _limits(d["envelope"], len(names), "envelope", where),
         unit=None if d.get("unit") is None else str(d["unit"]),
         name_joints=name_joints,
         where=where,

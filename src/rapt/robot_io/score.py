@@ -114,9 +114,7 @@ def load_log(
 ) -> Resampled:
     """Read an MCAP / ROS bag / CSV log into episodes in the checkpoint's layout and rate."""
     actions = ckpt.action_names if _needs_actions(ckpt) else None
-    res, _ = read_log(
-        log, mapping, ckpt.dt, (ckpt.dim_names, actions), max_gap_ms, start_s, end_s
-    )
+    res, _ = read_log(log, mapping, ckpt.dt, (ckpt.dim_names, actions), max_gap_ms, start_s, end_s)
     return res
 
 

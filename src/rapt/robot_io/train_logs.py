@@ -128,4 +128,11 @@ def describe_split(split) -> str:
     )
 
 
-__all__ = ["LogEpisodes", "chunk", "describe_split", "episodes_from_logs", "is_log", "split_minutes"]
+__all__ = [
+    "LogEpisodes",
+    "chunk",
+    "describe_split",
+    "episodes_from_logs",
+    "is_log",
+    "split_minutes",
+]
