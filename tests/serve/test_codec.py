@@ -89,3 +89,24 @@ class TestG1Mapping:
             want[lagged] = act[t - 1] if t else 0.0  # lag 1, 0 at a segment start
             np.testing.assert_allclose(o, want, atol=2e-6)
             np.testing.assert_allclose(a, act[t], atol=2e-6)
+
+
+def test_serving_never_imports_torch(g1_ckpt_dir):
+    """The serve stack (types, codec, mapping, server, CLI) and its monitor load without torch."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'torch' or name.startswith('torch.'):\n"
+        "            raise ImportError('torch is blocked')\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import rapt.serve.server, rapt.serve.replay, rapt.cli.serve\n"
+        "from rapt.monitor import Monitor\n"
+        f"Monitor.from_checkpoint({str(g1_ckpt_dir)!r})\n"
+        "assert 'torch' not in sys.modules\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
