@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rapt.bench.report import DASH, main, markdown_tables, write_report
+from rapt.bench.report import DASH, markdown_tables, write_report
 
 KEYS = {
     "rapt_fd/hybrid": ("rapt_fd", "hybrid", "RAPT (dynamics) hybrid"),
@@ -261,12 +261,42 @@ def test_partial_results_never_crash(tmp_path):
         write_report(sparse, tmp_path / "sparse")
 
 
-def test_cli_rerenders_saved_results(tmp_path, capsys):
+def test_cli_rerenders_saved_results(tmp_path):
+    """'rapt bench report RESULTS.json --out DIR' writes results.md and report.html there."""
+    from typer.testing import CliRunner
+
+    from rapt.cli.main import app
+
     src = tmp_path / "results.json"
     src.write_text(json.dumps(make_results()))  # NaN is written as NaN, which json reads back
-    assert main([str(src), "--out", str(tmp_path / "out")]) == 0
+    res = CliRunner().invoke(app, ["bench", "report", str(src), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 0, res.output
     assert (tmp_path / "out" / "results.md").read_text().startswith("# RAPT benchmark")
-    assert "report.html" in capsys.readouterr().out
+    assert "report.html" in res.output
+
+
+def test_cli_names_an_unreadable_results_file(tmp_path):
+    """A missing or malformed results.json is a one-line error with exit code 2, no traceback."""
+    from typer.testing import CliRunner
+
+    from rapt.cli.main import app
+
+    bad = tmp_path / "results.json"
+    bad.write_text("{not json")
+    for path in (bad, tmp_path / "missing.json"):
+        res = CliRunner().invoke(app, ["bench", "report", str(path)])
+        assert res.exit_code == 2 and "cannot read" in res.output and "Traceback" not in res.output
+
+
+def test_report_parts_share_one_reading_of_the_results():
+    """Figures and tables read the runs through rapt.bench.results; method names come from LABELS."""
+    from rapt.bench import document, figures, results
+    from rapt.bench.config import LABELS
+
+    assert not hasattr(figures, "_runs") and not hasattr(document, "_runs")
+    assert figures.runs is results.runs and document.runs is results.runs
+    assert not hasattr(document, "_METHODS")
+    assert document._method({"detector": "patchad", "label": "x", "key": "k"}) == LABELS["patchad"]
 
 
 # ----------------------------------------------------------------------------- headless Chromium

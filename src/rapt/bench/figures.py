@@ -7,13 +7,22 @@ colour in every figure; the model-only variant is dashed (or lighter), the hybri
 from __future__ import annotations
 
 import io
-import math
-import re
 from typing import Any
 
 import numpy as np
 
 from rapt._deps import require
+from rapt.bench.results import (
+    categories_of,
+    category_stats,
+    detectors,
+    get,
+    latency_stats,
+    minutes,
+    num,
+    rate,
+    runs,
+)
 
 THRESHOLD = 1.0
 """The alarm threshold of a normalised risk trace."""
@@ -36,63 +45,10 @@ def _png(fig, plt) -> bytes:
     return buf.getvalue()
 
 
-def num(x: Any) -> float | None:
-    """A finite float, or ``None`` for a missing, null, NaN, infinite or non-numeric value."""
-    if isinstance(x, bool) or x is None:
-        return None
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
-
-
-def get(d: Any, *path: str) -> Any:
-    """``d[path[0]][path[1]]...``, or ``None`` as soon as a level is missing or not a dict."""
-    for p in path:
-        if not isinstance(d, dict) or p not in d:
-            return None
-        d = d[p]
-    return d
-
-
 def _array(xs: Any) -> np.ndarray:
     if not isinstance(xs, list | tuple):
         return np.zeros(0)
     return np.array([np.nan if num(x) is None else float(x) for x in xs], dtype=float)
-
-
-def detectors(results: dict) -> list[dict[str, str]]:
-    """The detector keys in report order: ``protocol_a.detectors`` first, then any key that only
-    the summary, the runs, the examples or Protocol B mention; each with detector, variant and
-    label filled in."""
-    out: dict[str, dict[str, str]] = {}
-    listed = get(results, "protocol_a", "detectors")
-    for d in listed if isinstance(listed, list) else []:
-        if isinstance(d, dict) and isinstance(d.get("key"), str):
-            out.setdefault(d["key"], dict(d))
-    extra: list[Any] = []
-    summary = get(results, "protocol_a", "summary")
-    extra += list(summary) if isinstance(summary, dict) else []
-    for section, field in (("runs", None), ("examples", "risk")):
-        items = get(results, "protocol_a", section)
-        for it in items if isinstance(items, list) else []:
-            if field is None:
-                extra.append(get(it, "key"))
-            elif isinstance(get(it, field), dict):
-                extra += list(it[field])
-    rows = get(results, "protocol_b", "rows")
-    extra += [get(r, "key") for r in (rows if isinstance(rows, list) else [])]
-    for k in extra:
-        if isinstance(k, str) and k not in out:
-            out[k] = {"key": k}
-    for k, d in out.items():
-        det, _, var = k.partition("/")
-        d.setdefault("detector", det)
-        d.setdefault("variant", var)
-        if not isinstance(d.get("label"), str) or not d["label"]:
-            d["label"] = k
-    return list(out.values())
 
 
 def _colours(dets: list[dict[str, str]]) -> dict[str, Any]:
@@ -115,18 +71,13 @@ def _by_variant(dets: list[dict[str, str]]) -> list[tuple[str, list[dict[str, st
     ]
 
 
-def _runs(results: dict) -> list[dict]:
-    runs = get(results, "protocol_a", "runs")
-    return [r for r in runs if isinstance(r, dict)] if isinstance(runs, list) else []
-
-
 def roc(results: dict) -> bytes | None:
     """Episode-level ROC curves: one panel per variant, a line per detector; the first seed
     solid, the other seeds faint; the target FPR dotted."""
     dets = detectors(results)
-    runs = _runs(results)
+    all_runs = runs(results)
     curves = {}
-    for r in runs:
+    for r in all_runs:
         fpr, tpr = _array(get(r, "roc", "fpr")), _array(get(r, "roc", "tpr"))
         if len(fpr) and len(fpr) == len(tpr):
             curves.setdefault(r.get("key"), []).append((r.get("seed"), fpr, tpr))
@@ -141,7 +92,7 @@ def roc(results: dict) -> bytes | None:
     for ax, (variant, group) in zip(axes[0], panels):
         for d in group:
             cs = sorted(curves[d["key"]], key=lambda c: (num(c[0]) is None, num(c[0]) or 0))
-            auroc = [num(get(r, "episode_auroc")) for r in runs if r.get("key") == d["key"]]
+            auroc = [num(get(r, "episode_auroc")) for r in all_runs if r.get("key") == d["key"]]
             auroc = [a for a in auroc if a is not None]
             name = d["label"] + (f" ({np.mean(auroc):.3f})" if auroc else "")
             for i, (_, fpr, tpr) in enumerate(cs):
@@ -164,39 +115,6 @@ def roc(results: dict) -> bytes | None:
         ax.legend(loc="lower right", fontsize=7, title="episode AUROC, mean", title_fontsize=7)
     fig.tight_layout()
     return _png(fig, plt)
-
-
-def category_stats(results: dict, key: str) -> dict[str, tuple[float | None, float | None]]:
-    """Per-category TPR (mean, std) over seeds: the summary's, else computed from the runs."""
-    summ = get(results, "protocol_a", "summary", key, "per_category_tpr")
-    out: dict[str, tuple[float | None, float | None]] = {}
-    if isinstance(summ, dict) and summ:
-        for c, s in summ.items():
-            out[c] = (
-                (num(get(s, "mean")), num(get(s, "std"))) if isinstance(s, dict) else (num(s), None)
-            )
-        return out
-    vals: dict[str, list[float]] = {}
-    for r in _runs(results):
-        pc = r.get("per_category_tpr")
-        if r.get("key") == key and isinstance(pc, dict):
-            for c, v in pc.items():
-                vals.setdefault(c, [])
-                if num(v) is not None:
-                    vals[c].append(float(v))
-    for c, vs in vals.items():
-        out[c] = (float(np.mean(vs)), float(np.std(vs))) if vs else (None, None)
-    return out
-
-
-def categories_of(results: dict) -> list[str]:
-    """Fault categories in the order the results first name them."""
-    cats: list[str] = []
-    for d in detectors(results):
-        for c in category_stats(results, d["key"]):
-            if c not in cats:
-                cats.append(c)
-    return cats
 
 
 def categories(results: dict) -> bytes | None:
@@ -304,28 +222,6 @@ def traces(results: dict) -> bytes | None:
     return _png(fig, plt)
 
 
-def latency_stats(results: dict, key: str) -> tuple[float | None, float | None, float | None]:
-    """The per-step latency of ``key`` in ms: the median's mean and std over seeds, the p99's
-    mean; the summary's, else computed from the runs."""
-    s = get(results, "protocol_a", "summary", key, "latency_ms")
-    mean = std = p99 = None
-    if isinstance(s, dict):
-        med = s["median"] if isinstance(s.get("median"), dict) else s
-        mean, std = num(get(med, "mean")), num(get(med, "std"))
-        p99 = num(get(s, "p99", "mean")) if isinstance(s.get("p99"), dict) else None
-    s99 = get(results, "protocol_a", "summary", key, "latency_p99_ms")  # scoring.summarize's
-    if isinstance(s99, dict):
-        p99 = num(s99.get("mean"))
-    runs = [r for r in _runs(results) if r.get("key") == key]
-    meds = [v for v in (num(get(r, "latency_ms", "median")) for r in runs) if v is not None]
-    p99s = [v for v in (num(get(r, "latency_ms", "p99")) for r in runs) if v is not None]
-    if not isinstance(s, dict) and meds:
-        mean, std = float(np.mean(meds)), float(np.std(meds))
-    if not isinstance(get(s, "p99"), dict) and not isinstance(s99, dict) and p99s:
-        p99 = float(np.mean(p99s))
-    return mean, std, p99
-
-
 def latency(results: dict) -> bytes | None:
     """Per-step latency: median (mean ± std over seeds) as bars, p99 as a black tick; log scale
     when the detectors span more than a factor of 20."""
@@ -359,22 +255,6 @@ def latency(results: dict) -> bytes | None:
     ax.grid(axis="x", lw=0.3, which="both")
     fig.tight_layout()
     return _png(fig, plt)
-
-
-def minutes(subset: Any) -> float | None:
-    """``"nominal 10 min"`` -> 10.0; ``None`` for any other subset."""
-    m = (
-        re.fullmatch(r"\s*nominal\s+([0-9.]+)\s*min\s*", subset)
-        if isinstance(subset, str)
-        else None
-    )
-    return num(m.group(1)) if m else None
-
-
-def rate(a: Any, b: Any) -> float | None:
-    """``a / (a + b)`` from counts, ``None`` when either is missing or both are zero."""
-    a, b = num(a), num(b)
-    return a / (a + b) if a is not None and b is not None and a + b > 0 else None
 
 
 def protocol_b(results: dict) -> bytes | None:

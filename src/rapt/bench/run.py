@@ -107,6 +107,6 @@ def run_bench(cfg: BenchConfig, out: Path, command: str = "", log=print) -> dict
     except ImportError as exc:  # the report needs matplotlib (the report extra)
         log(
             f"report skipped ({exc}); install 'rapt-monitor[report]' and run "
-            f"'python -m rapt.bench.report {out / 'results.json'}'"
+            f"'rapt bench report {out / 'results.json'}'"
         )
     return results

@@ -1,4 +1,5 @@
-"""``rapt bench``: RAPT against the paper's baselines on the G1 tasks, one command to a report."""
+"""``rapt bench``: RAPT against the paper's baselines on the G1 tasks, one command to a report;
+``rapt bench report RESULTS.json`` re-renders the report of a saved run."""
 
 from __future__ import annotations
 
@@ -10,14 +11,22 @@ import typer
 
 from rapt.cli._common import console, friendly
 
+bench_app = typer.Typer(
+    no_args_is_help=False, add_completion=False,
+    help="Collect, train, calibrate and evaluate every detector; write results.json, results.md, "
+    "report.html. 'rapt bench report RESULTS.json' re-renders the report of a saved run.",
+)  # fmt: skip
+
 
 def register(app: typer.Typer) -> None:
-    app.command("bench")(bench)
+    app.add_typer(bench_app, name="bench")
     app.command("ablate")(ablate)
 
 
+@bench_app.callback(invoke_without_command=True)
 @friendly
 def bench(
+    ctx: typer.Context,
     task: str = typer.Option("velocity", help="G1 task: velocity or dance."),
     policy: str = typer.Option("ppo", help="Policy driving the robot: ppo or fastsac."),
     seeds: int = typer.Option(
@@ -47,6 +56,8 @@ def bench(
     max_updates: int = typer.Option(None, help="Override RAPT's optimiser updates."),
 ) -> None:
     """Collect, train, calibrate and evaluate every detector; write results.json, results.md, report.html."""
+    if ctx.invoked_subcommand is not None:  # 'rapt bench report ...': the subcommand's job
+        return
     from rapt.bench.config import DETECTORS, BenchConfig
     from rapt.bench.run import run_bench
 
@@ -72,6 +83,26 @@ def bench(
     results = run_bench(cfg, out, command=command, log=console.print)
     console.print(f"done in {results['wall_s']:.0f} s: {out / 'results.json'}"
                   + "".join(f", {p}" for p in results.get("files", {}).values()))  # fmt: skip
+
+
+@bench_app.command("report")
+@friendly
+def report(
+    results: Path = typer.Argument(..., help="results.json written by 'rapt bench'."),
+    out: Path = typer.Option(None, "--out", "-o", help="Output directory (default: the results file's)."),
+) -> None:
+    """Re-render results.md and report.html from a saved results.json."""
+    import json
+
+    from rapt.bench.report import write_report
+    from rapt.errors import DataError
+
+    try:
+        data = json.loads(results.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise DataError(f"cannot read {results}: {exc}; pass the results.json of a 'rapt bench' run") from exc
+    for kind, path in write_report(data, out or results.parent).items():
+        console.print(f"{kind}: {path}")
 
 
 @friendly
