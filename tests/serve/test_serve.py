@@ -103,7 +103,8 @@ def test_watchdog_flags_stale_within_two_periods_and_resets(g1_nominal, g1_ckpt_
 
 
 def test_bad_crc_and_nan_are_flagged_never_nominal(g1_nominal, g1_ckpt_dir, domain):
-    """A LowState_ with a wrong CRC, or a NaN joint angle, gives an anomalous verdict saying why."""
+    """A LowState_ with a wrong CRC, or a NaN joint angle, gives an anomalous verdict saying why
+    (also on rt/diagnostics)."""
     eps = g1_nominal
 
     def corrupt(t, rec):
@@ -112,8 +113,8 @@ def test_bad_crc_and_nan_are_flagged_never_nominal(g1_nominal, g1_ckpt_dir, doma
         if t == 20:
             rec["motor_state"]["q"][3] = np.nan
 
-    with served(g1_ckpt_dir, domain, state_hz=50):
-        with robot(domain) as (rep, lis):
+    with served(g1_ckpt_dir, domain, state_hz=50, diagnostics=True):
+        with robot(domain, diagnostics=True) as (rep, lis):
             pub = rep.run(eps.obs[2][:30], eps.actions[2][:30], eps.dim_names, edit=corrupt)
     by_tick = {}
     for h in lis.heard:
@@ -125,6 +126,11 @@ def test_bad_crc_and_nan_are_flagged_never_nominal(g1_nominal, g1_ckpt_dir, doma
     assert nan.is_anomaly and nan.data_quality and nan.risk == np.inf
     nominal = [by_tick[pub.ticks[t]][0] for t in (5, 15, 25)]
     assert all(not v.data_quality for v in nominal)
+    # the same verdicts as ROS 2 diagnostics: ERROR (2) for the corrupt message
+    status = [d.status[0] for d in lis.diagnostics]
+    assert len(status) == len(lis.heard)
+    assert any(s.level == 2 and s.message.startswith("crc:") for s in status)
+    assert {s.name for s in status} == {"rapt/monitor"}
 
 
 @pytest.mark.parametrize("safety", ["off", "damp"])

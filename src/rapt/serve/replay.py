@@ -101,7 +101,8 @@ class Heard:
 class VerdictListener:
     """Collects rt/rapt/verdict (and optionally rt/lowcmd, rt/rapt/alarm) in a background thread."""
 
-    def __init__(self, bus: dds.Bus, lowcmd: bool = False, alarm: bool = False) -> None:
+    def __init__(self, bus: dds.Bus, lowcmd: bool = False, alarm: bool = False,
+                 diagnostics: bool = False) -> None:
         import threading
 
         from cyclonedds.core import GuardCondition, WaitSet
@@ -109,11 +110,14 @@ class VerdictListener:
         self.verdict_r = bus.reader("rt/rapt/verdict", idl.Verdict_, reliable=True, depth=4096)
         self.cmd_r = bus.reader("rt/lowcmd", idl.LowCmd_, depth=256) if lowcmd else None
         self.alarm_r = bus.reader("rt/rapt/alarm", idl.Alarm_, reliable=True, depth=4) if alarm else None
+        self.diag_r = (bus.reader("rt/diagnostics", idl.DiagnosticArray_, reliable=True, depth=4096)
+                       if diagnostics else None)
         self.heard: list[Heard] = []
+        self.diagnostics: list[idl.DiagnosticArray_] = []
         self.lowcmds: list[np.ndarray] = []
         self.alarms: list[idl.Alarm_] = []
         self._ws = WaitSet(bus.participant)
-        for r in (self.verdict_r, self.cmd_r, self.alarm_r):
+        for r in (self.verdict_r, self.cmd_r, self.alarm_r, self.diag_r):
             if r is not None:
                 self._ws.attach(dds.condition(r))
         self._guard = GuardCondition(bus.participant)
@@ -130,6 +134,8 @@ class VerdictListener:
                 self.lowcmds += [codec.decode(idl.LowCmd_, d) for d, _ in dds.take_raw(self.cmd_r)]
             if self.alarm_r is not None:
                 self.alarms += dds.take_valid(self.alarm_r, 4)
+            if self.diag_r is not None:
+                self.diagnostics += dds.take_valid(self.diag_r, 512)
 
     def close(self) -> None:
         self._guard.set(True)
