@@ -1,72 +1,204 @@
-"""Falls with and without the monitor in the loop of the G1, and false stops on nominal walks.
+"""Falls with and without the monitor in the loop of the G1: no monitor, ``stand``, ``substitute``.
 
-Run: ``python benchmarks/monitor_in_loop.py CHECKPOINT [--per-fault 3] [--nominal 10]``. Each
-faulted walk is run twice with the same seed (so the same fault, onset and commands): once plain,
-once with the monitor stepping on every control step and the chosen safety response after its
-first alarm (default: a zero-velocity stand command). A stop counts as early when the alarm comes before the fault onset.
+Run (the table in docs/monitor.md)::
+
+    OMP_NUM_THREADS=1 nice -n 10 python benchmarks/monitor_in_loop.py --out runs/inloop
+
+Without ``--checkpoint`` it first trains the monitor it uses (``benchmarks/monitor_in_loop_train.py``:
+``--train-nominal`` nominal 20-s walks from ``--train-seed``, cpu preset, forward dynamics). Then
+every walk is run once per response with the same seed (same fault, onset, severity, commands and
+noise): ``none`` (no monitor), ``stand`` (zero-velocity command after the first alarm) and
+``substitute`` (sensor-fault accommodation, :mod:`rapt.monitor.substitute`; optionally ``auto``,
+the response by cause). Faulted walk ``i`` of category ``k`` has the seed
+``episode_seed(--seed, k * 1000 + i)``, nominal walk ``i`` ``episode_seed(--nominal-seed, i)``.
+Per walk the JSON keeps the fall step, the first alarm, the first substitution, the escalation,
+the substituted channels and the fault parameters, so a category that is not helped can be read
+from its traces. Tracking error: the heading-frame horizontal velocity minus the command (m/s),
+over the steps with a substitution, next to the same steps of the walk without a monitor.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
-from rich.console import Console
-from rich.table import Table
 
-from rapt.monitor import Monitor
-from rapt.sim import FAULTS, Simulator
-from rapt.sim.collect import episode_seed
-from rapt.sim.safety import MonitorInTheLoop
+SENSOR_FAULTS = ("frozen_sensor", "imu_frame", "sensor_bias", "obs_swap", "obs_latency")
+"""The sensor categories the issue targets (``--faults all``: every category)."""
+_SIM = {}
 
 
-def run(ckpt: str, per_fault: int, nominal: int, seconds: float, seed: int, response: str) -> dict:
+def _heading_error(rec) -> np.ndarray:
+    """(T,) |v_xy in the heading frame - commanded v_xy| (m/s), from the ground-truth base state."""
+    q, v = rec.base_state[:, 3:7].astype(np.float64), rec.base_state[:, 7:9].astype(np.float64)
+    w, x, y, z = q.T
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    c, s = np.cos(yaw), np.sin(yaw)
+    vh = np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1]], axis=1)
+    return np.linalg.norm(vh - rec.obs[:, 6:8], axis=1)
+
+
+def _worker(ckpt: str, responses: tuple[str, ...]):
+    from rapt.monitor import Monitor
+    from rapt.monitor.substitute import SubstitutionConfig
+    from rapt.sim import Simulator
+    from rapt.sim.safety import MonitorInTheLoop
+
     sim = Simulator("velocity", "ppo")
-    guard = MonitorInTheLoop(Monitor.from_checkpoint(ckpt), sim, response=response)
-    rows = {}
-    for fault in ("none", *FAULTS):
-        n = nominal if fault == "none" else per_fault
-        falls_plain = falls_mon = alarms = early = 0
-        for i in range(n):
-            s = episode_seed(seed, i)
-            plain = sim.run(s, seconds, fault=fault)
-            mon = sim.run(s, seconds, fault=fault, on_step=guard)
-            falls_plain += plain.fall_step >= 0
-            falls_mon += mon.fall_step >= 0
-            if guard.alarm_step is not None:
-                alarms += 1
-                early += fault != "none" and guard.alarm_step < mon.onset
-        rows[fault] = {"episodes": n, "falls_without": falls_plain, "falls_with": falls_mon,
-                       "alarms": alarms, "alarms_before_onset": early}
-    return rows
+    guards = {}
+    for r in responses:
+        if r == "none":
+            continue
+        kw = {"response": r}
+        if r == "substitute_joints":  # the IMU left alone: only joint encoders are substituted
+            kw = {"response": "substitute",
+                  "substitution": SubstitutionConfig(roles=("joint_pos", "joint_vel"))}
+        guards[r] = MonitorInTheLoop(Monitor.from_checkpoint(ckpt), sim, **kw)
+    return sim, guards
+
+
+def run_walk(job: tuple) -> dict:
+    """All responses on one seed; returns its row."""
+    ckpt, responses, fault, seed, seconds = job
+    key = (ckpt, responses)
+    if key not in _SIM:
+        _SIM[key] = _worker(ckpt, responses)
+    sim, guards = _SIM[key]
+    row: dict = {"fault": fault, "seed": int(seed)}
+    base_err = None
+    for r in responses:
+        t0 = time.perf_counter()
+        guard = guards.get(r)
+        rec = sim.run(seed, seconds, fault=fault, on_step=guard)
+        out = {"fall_step": int(rec.fall_step), "steps": len(rec.obs),
+               "wall_s": round(time.perf_counter() - t0, 2)}  # fmt: skip
+        err = _heading_error(rec)
+        if r == "none":
+            row["onset"], row["fault_params"] = int(rec.onset), rec.meta["fault_params"]
+            base_err = err
+            out["tracking_error"] = float(err.mean())
+        if guard is not None:
+            out["alarm_step"] = guard.alarm_step
+            out["mode"] = guard.mode
+            out["escalation_step"] = guard.escalation_step
+            if guard.cause is not None:
+                out["cause"] = guard.cause[0]
+                out["cause_evidence"] = guard.cause[1]
+            if guard.sub is not None:
+                sub = guard.steps_substituted
+                out["first_substitution"] = guard.first_substitution
+                out["substituted_steps"] = int(sub.sum())
+                out["escalated"] = guard.sub.escalated
+                out["channels"] = [n for n, e in zip(guard.sub.dim_names, guard.sub.ever) if e]
+                if sub.any():
+                    out["tracking_error_substituted"] = float(err[sub].mean())
+                    n = min(len(base_err), len(sub))
+                    same = sub[:n]
+                    if same.any():
+                        out["tracking_error_same_steps_without"] = float(base_err[:n][same].mean())
+        row[r] = out
+    return row
+
+
+def summarise(rows: list[dict], responses: tuple[str, ...]) -> dict:
+    table = {}
+    for fault in dict.fromkeys(r["fault"] for r in rows):
+        rs = [r for r in rows if r["fault"] == fault]
+        entry = {"walks": len(rs), "seeds": [r["seed"] for r in rs]}
+        for resp in responses:
+            entry[f"falls_{resp}"] = sum(r[resp]["fall_step"] >= 0 for r in rs)
+            if resp != "none":
+                entry[f"alarms_{resp}"] = sum(r[resp]["alarm_step"] is not None for r in rs)
+        for resp in (x for x in responses if x.startswith("substitute")):
+            s = [r[resp] for r in rs]
+            if resp != "substitute":
+                entry[f"substituted_walks_{resp}"] = sum(x.get("substituted_steps", 0) > 0 for x in s)
+                continue
+            entry["substituted_walks"] = sum(x.get("substituted_steps", 0) > 0 for x in s)
+            entry["escalated_walks"] = sum(x.get("escalation_step") is not None for x in s)
+            te = [x["tracking_error_substituted"] for x in s if "tracking_error_substituted" in x]
+            tb = [x["tracking_error_same_steps_without"] for x in s
+                  if "tracking_error_same_steps_without" in x]  # fmt: skip
+            entry["tracking_error_substituted"] = float(np.mean(te)) if te else None
+            entry["tracking_error_same_steps_without"] = float(np.mean(tb)) if tb else None
+        entry["tracking_error_none"] = float(np.mean([r["none"]["tracking_error"] for r in rs]))
+        table[fault] = entry
+    return table
+
+
+def print_table(table: dict, responses: tuple[str, ...]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title="monitor in the loop of the G1 (20 s walks)")
+    cols = ["fault", "walks", *(f"falls {r}" for r in responses),
+            *(f"alarms {r}" for r in responses if r != "none"), "substituted", "escalated",
+            "track err subst.", "same steps, no monitor"]  # fmt: skip
+    for c in cols:
+        t.add_column(c, justify="right")
+
+    def f(x):
+        return "-" if x is None else f"{x:.2f}" if isinstance(x, float) else str(x)
+
+    for fault, e in table.items():
+        t.add_row(fault, str(e["walks"]), *(str(e[f"falls_{r}"]) for r in responses),
+                  *(str(e[f"alarms_{r}"]) for r in responses if r != "none"),
+                  f(e.get("substituted_walks")), f(e.get("escalated_walks")),
+                  f(e.get("tracking_error_substituted")),
+                  f(e.get("tracking_error_same_steps_without")))  # fmt: skip
+    Console(width=200).print(t)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("checkpoint")
-    ap.add_argument("--per-fault", type=int, default=3)
-    ap.add_argument("--nominal", type=int, default=10)
+    ap.add_argument("--checkpoint", help="a calibrated G1 walking monitor (default: train one)")
+    ap.add_argument("--out", default="runs/inloop")
+    ap.add_argument("--train-nominal", type=int, default=140)
+    ap.add_argument("--train-seed", type=int, default=4813)
+    ap.add_argument("--faults", default=",".join(SENSOR_FAULTS))
+    ap.add_argument("--per-fault", type=int, default=20)
+    ap.add_argument("--nominal", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=5101)
+    ap.add_argument("--nominal-seed", type=int, default=5103)
     ap.add_argument("--seconds", type=float, default=20.0)
-    ap.add_argument("--seed", type=int, default=7000)
-    ap.add_argument("--response", default="stand", choices=("stand", "hold", "stop"))
-    ap.add_argument("--json")
+    ap.add_argument("--responses", default="none,stand,substitute")
+    ap.add_argument("--workers", type=int, default=1)
     a = ap.parse_args()
-    rows = run(a.checkpoint, a.per_fault, a.nominal, a.seconds, a.seed, a.response)
-    t = Table(title=f"monitor in the loop ({a.seconds:g} s walks, '{a.response}' response)")
-    for c in ("fault", "walks", "falls without", "falls with", "alarms", "alarms before onset"):
-        t.add_column(c, justify="right")
-    for f, r in rows.items():
-        t.add_row(f, *(str(r[k]) for k in ("episodes", "falls_without", "falls_with", "alarms",
-                                           "alarms_before_onset")))
-    Console().print(t)
-    if a.json:
-        with open(a.json, "w") as fh:
-            json.dump(rows, fh, indent=2)
-    tot = {k: int(np.sum([r[k] for f, r in rows.items() if f != "none"]))
-           for k in ("falls_without", "falls_with", "alarms")}
-    print(f"faulted walks: falls {tot['falls_without']} -> {tot['falls_with']}; "
-          f"nominal walks stopped: {rows['none']['alarms']} of {rows['none']['episodes']}")
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt = a.checkpoint
+    if ckpt is None:
+        from monitor_in_loop_train import train_monitor
+
+        ckpt = str(train_monitor(out, a.train_nominal, a.train_seed, a.seconds))
+    from rapt.sim.collect import episode_seed
+
+    responses = tuple(a.responses.split(","))
+    jobs = [(ckpt, responses, "none", episode_seed(a.nominal_seed, i), a.seconds)
+            for i in range(a.nominal)]  # fmt: skip
+    from rapt.sim import FAULTS
+
+    faults = FAULTS if a.faults == "all" else a.faults.split(",")
+    for k, fault in enumerate(faults):
+        jobs += [(ckpt, responses, fault, episode_seed(a.seed, k * 1000 + i), a.seconds)
+                 for i in range(a.per_fault)]  # fmt: skip
+    t0 = time.time()
+    if a.workers > 1:
+        with ProcessPoolExecutor(a.workers) as ex:
+            rows = list(ex.map(run_walk, jobs))
+    else:
+        rows = [run_walk(j) for j in jobs]
+    table = summarise(rows, responses)
+    print_table(table, responses)
+    res = {"checkpoint": ckpt, "args": vars(a), "wall_s": round(time.time() - t0, 1),
+           "table": table, "walks": rows}  # fmt: skip
+    (out / "results.json").write_text(json.dumps(res, indent=1))
+    print(f"{len(jobs)} seeds x {len(responses)} responses in {res['wall_s']} s; "
+          f"per-walk traces in {out / 'results.json'}")
 
 
 if __name__ == "__main__":

@@ -59,8 +59,12 @@ class SubstitutionConfig:
     """Agreement: ``|raw - predicted mean| <= release_sigma * predicted std``."""
     drift_s: float = 1.0
     """The release band widens as ``sqrt(1 + k)`` over the first ``drift_s`` of a substitution."""
+    resync_s: float = 0.5
+    """After a release the model gates may not name the channel again for this long (the model,
+    fed its own prediction so far, needs a few real readings to catch up)."""
     rearm_s: float = 2.0
-    """A channel flagged again this soon after its release is held until the bound."""
+    """A channel flagged again this soon after its release (but after ``resync_s``) is held
+    until the bound."""
     max_s: float = 10.0
     """Bound on one channel's substitution (s); past it the substitution escalates."""
     max_fraction: float = 0.5
@@ -72,13 +76,18 @@ class SubstitutionConfig:
     gyro and the gravity direction)."""
     use_staleness: bool = True
     """Flag frozen channels with the calibration's staleness statistics (on the raw readings)."""
+    settle_s: float = 0.2
+    """Channels the model gates name are taken during this long after a substitution starts;
+    later only frozen channels and readings outside the envelope are added: with some inputs
+    open loop, the model's surprise on the others is no longer evidence of a sensor fault."""
 
     def __post_init__(self) -> None:
         bad = [r for r in self.roles if r not in SENSOR_ROLES]
         if bad:
             raise ConfigError(f"SubstitutionConfig.roles has {bad}; substitutable roles: "
                               f"{', '.join(SENSOR_ROLES)}")  # fmt: skip
-        for name in ("release_s", "release_sigma", "drift_s", "rearm_s", "max_s"):
+        for name in ("release_s", "release_sigma", "drift_s", "rearm_s", "max_s", "settle_s",
+                     "resync_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"SubstitutionConfig.{name}={v!r} must be a finite number > 0")
@@ -122,12 +131,17 @@ class ChannelSubstitution:
         if self.lo.shape != (d,) or self.hi.shape != (d,) or not (self.lo <= self.hi).all():
             raise ConfigError(f"envelope lo/hi must be (D,) = ({d},) with lo <= hi")
         self.allowed = np.array([c.role in cfg.roles for c in schema.channels])
+        # clearly outside: 5 % of the width beyond a limit (noise at a joint stop is not evidence)
+        pad = 0.05 * (self.hi - self.lo)
+        self._lo_far, self._hi_far = self.lo - pad, self.hi + pad
         self.siblings = _siblings(schema, self.allowed) if cfg.expand else [[j] for j in range(d)]
         self.release_steps = max(1, int(round(cfg.release_s / dt)))
         self.max_steps = max(self.release_steps + 1, int(round(cfg.max_s / dt)))
         self.max_active = max(1, int(cfg.max_fraction * self.allowed.sum()))
+        self.settle_steps = int(round(cfg.settle_s / dt))
         self.drift_steps = max(0, int(round(cfg.drift_s / dt)))
         self.rearm_steps = int(round(cfg.rearm_s / dt))
+        self.resync_steps = int(round(cfg.resync_s / dt))
         self.guard = staleness if cfg.use_staleness else None
         self.active = np.zeros(d, bool)
         """(D,) channels substituted at the last :meth:`begin`."""
@@ -140,6 +154,7 @@ class ChannelSubstitution:
         self._band = np.zeros(d, np.float32)
         self._released = np.zeros(d, np.int64)
         self._sticky = np.zeros(d, bool)
+        self._outside = np.zeros(d, bool)
         self.reset()
 
     @classmethod
@@ -168,6 +183,7 @@ class ChannelSubstitution:
         self._released[:] = -(10**9)
         self.t = 0
         """Steps since the reset."""
+        self._started = -1  # step the current run of substitutions began (-1: none running)
         self.escalated: str | None = None
         """Why substitution gave up (the bound, too many channels), else None; latched."""
         self.steps_substituted = 0
@@ -186,9 +202,15 @@ class ChannelSubstitution:
                     self._pending[k] = True
 
     def observe(self, verdict) -> None:
-        """Take the channels the monitor named in ``verdict`` (its ``triggered`` names)."""
-        if verdict.is_anomaly and verdict.triggered:
-            self.flag(verdict.triggered)
+        """Take the channels the monitor named in ``verdict`` (its ``triggered`` names): all of
+        them while no substitution has run longer than ``settle_s``, later only those outside the
+        envelope."""
+        if not (verdict.is_anomaly and verdict.triggered):
+            return
+        idx = [self.dim_names.index(n) for n in verdict.triggered]
+        settling = self._started < 0 or self.t - self._started <= self.settle_steps
+        self.flag([j for j in idx if self._outside[j]
+                   or (settling and self.t - self._released[j] > self.resync_steps)])  # fmt: skip
 
     def begin(self, raw: np.ndarray, mean: np.ndarray | None, std: np.ndarray | None) -> np.ndarray:
         """The observation to use at this step (a buffer reused across steps).
@@ -204,6 +226,8 @@ class ChannelSubstitution:
             frozen = self.guard.frozen
             self.flag(np.flatnonzero(frozen & ~self.active))
         np.copyto(self.out, raw)
+        np.less(raw, self._lo_far, out=self._outside)
+        self._outside |= raw > self._hi_far
         if mean is None or std is None:
             return self.out
         act = self.active
@@ -240,6 +264,10 @@ class ChannelSubstitution:
                                   f"{self.max_active} can be predicted from the rest")  # fmt: skip
             act[:] = False  # open loop on most inputs: the prediction would only drift
             return self.out
+        if not act.any():
+            self._started = -1
+        elif self._started < 0:
+            self._started = self.t
         if act.any():
             np.clip(mean, self.lo, self.hi, out=self._tmp)
             np.copyto(self.out, self._tmp, where=act)
@@ -348,9 +376,13 @@ def physical_checks(obs: np.ndarray, schema: ChannelSchema, actions: np.ndarray 
                     onset: int) -> dict[str, Any]:  # fmt: skip
     """The diagnosis' physical consistency checks over a log up to ``detection`` (adapter: the
     checks live in :mod:`rapt.explain`; this is the one place that imports them)."""
-    from rapt.explain.evidence import physical_checks as checks
+    try:  # the checks read channel roles from the schema
+        from rapt.explain.physical import physical_checks as checks
+    except ImportError:  # a tree from before the checks had their own module: by name
+        from rapt.explain.evidence import physical_checks as by_name
 
-    return checks(obs, schema.names, actions, action_names, dt, detection, onset)
+        return by_name(obs, schema.names, actions, action_names, dt, detection, onset)
+    return checks(obs, schema, actions, action_names, dt, detection, onset)
 
 
 __all__ = ["CAUSES", "ChannelSubstitution", "ResponsePolicy", "SENSOR_ROLES", "SubstitutionConfig",

@@ -41,6 +41,7 @@ from rapt.monitor.substitute import (
 )
 from rapt.sim.rollout import HookResponse, Simulator, StepInfo
 from rapt.sim.scene import CONTROL_DT
+from rapt.sim.sensors import action_names
 
 RESPONSES = ("substitute", "auto", "stand", "hold", "stop")
 
@@ -157,7 +158,7 @@ class MonitorInTheLoop:
         checks = None
         if t >= 160:  # the checks need a 1.5 s reference window before the assumed onset
             checks = physical_checks(np.asarray(self._log_obs), self.sub.schema,
-                                     np.asarray(self._log_act), None, CONTROL_DT, t,
+                                     np.asarray(self._log_act), action_names(), CONTROL_DT, t,
                                      max(0, t - 50))  # fmt: skip
         self.cause = self.policy.cause(checks, frozen)
         mode = self.policy.response(self.cause[0])
