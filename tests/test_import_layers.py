@@ -24,7 +24,6 @@ DOC = ROOT / "docs" / "architecture.md"
 KNOWN_BACK_EDGES = {
     ("rapt.demo", "cli"): "demo.py uses rapt.cli._common's console and tables",
     ("rapt.explain.keyframe", "sim"): "keyframe rendering draws the G1 with rapt.sim.render",
-    ("rapt.monitor.substitute", "explain"): "substitution reads the physical checks of rapt.explain",
 }
 
 

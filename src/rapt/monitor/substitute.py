@@ -336,8 +336,8 @@ class ResponsePolicy:
 
     def cause(self, checks: Mapping[str, Any] | None, frozen: bool = False) -> tuple[str, list[str]]:
         """The cause the evidence points to, and why. ``checks``: the physical consistency checks
-        of the log up to the detection (:func:`physical_checks`); ``frozen``: the staleness guard
-        saw a frozen channel."""
+        of the log up to the detection (``rapt.integrations.accommodation.physical_checks``);
+        ``frozen``: the staleness guard saw a frozen channel."""
         if frozen:
             return "sensor", ["a channel is frozen (staleness guard)"]
         if not checks:
@@ -371,19 +371,5 @@ class ResponsePolicy:
         return "unknown", ["no physical relation broke"]
 
 
-def physical_checks(obs: np.ndarray, schema: ChannelSchema, actions: np.ndarray | None,
-                    action_names: list[str] | None, dt: float, detection: int,
-                    onset: int) -> dict[str, Any]:  # fmt: skip
-    """The diagnosis' physical consistency checks over a log up to ``detection`` (adapter: the
-    checks live in :mod:`rapt.explain`; this is the one place that imports them)."""
-    try:  # the checks read channel roles from the schema
-        from rapt.explain.physical import physical_checks as checks
-    except ImportError:  # a tree from before the checks had their own module: by name
-        from rapt.explain.evidence import physical_checks as by_name
-
-        return by_name(obs, schema.names, actions, action_names, dt, detection, onset)
-    return checks(obs, schema, actions, action_names, dt, detection, onset)
-
-
 __all__ = ["CAUSES", "ChannelSubstitution", "ResponsePolicy", "SENSOR_ROLES", "SubstitutionConfig",
-           "envelope", "physical_checks"]  # fmt: skip
+           "envelope"]  # fmt: skip

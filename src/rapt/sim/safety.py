@@ -32,13 +32,9 @@ import numpy as np
 
 from rapt.channels import ChannelSchema
 from rapt.errors import ConfigError
+from rapt.integrations.accommodation import cause_at_detection
 from rapt.monitor import Monitor
-from rapt.monitor.substitute import (
-    ChannelSubstitution,
-    ResponsePolicy,
-    SubstitutionConfig,
-    physical_checks,
-)
+from rapt.monitor.substitute import ChannelSubstitution, ResponsePolicy, SubstitutionConfig
 from rapt.sim.rollout import HookResponse, Simulator, StepInfo
 from rapt.sim.scene import CONTROL_DT
 from rapt.sim.sensors import action_names
@@ -155,12 +151,9 @@ class MonitorInTheLoop:
                 self.sim.kd = self.sim.kd * self.damping_gain
             return self.response
         frozen = self.sub.guard is not None and bool(self.sub.guard.frozen.any())
-        checks = None
-        if t >= 160:  # the checks need a 1.5 s reference window before the assumed onset
-            checks = physical_checks(np.asarray(self._log_obs), self.sub.schema,
-                                     np.asarray(self._log_act), action_names(), CONTROL_DT, t,
-                                     max(0, t - 50))  # fmt: skip
-        self.cause = self.policy.cause(checks, frozen)
+        self.cause = cause_at_detection(np.asarray(self._log_obs), np.asarray(self._log_act),
+                                        self.sub.schema, action_names(), CONTROL_DT, t,
+                                        self.policy, frozen)  # fmt: skip
         mode = self.policy.response(self.cause[0])
         if mode == "hold":
             self.sim.kd = self.sim.kd * self.damping_gain

@@ -1,0 +1,52 @@
+"""Sensor-fault accommodation on a robot: the cause of an alarm from the physical checks.
+
+:mod:`rapt.monitor.substitute` decides which channels to substitute and maps a cause to a
+response (:class:`~rapt.monitor.substitute.ResponsePolicy`); the cause itself comes from the
+diagnosis' physical consistency checks (:mod:`rapt.explain`), which sit above the deploy runtime.
+This module joins the two for a control loop::
+
+    cause, why = cause_at_detection(log_obs, log_act, schema, action_names, dt, t, policy)
+    response = policy.response(cause)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from rapt.channels import ChannelSchema
+from rapt.monitor.substitute import ResponsePolicy
+
+REFERENCE_S = 3.2
+"""Log needed before a detection: the checks compare against a 1.5 s reference window that ends
+0.2 s before the assumed onset, 1 s before the detection."""
+
+
+def physical_checks(obs: np.ndarray, schema: ChannelSchema, actions: np.ndarray | None,
+                    action_names: list[str] | None, dt: float, detection: int,
+                    onset: int) -> dict[str, Any]:  # fmt: skip
+    """The physical consistency checks over a log (adapter: the one place that imports them)."""
+    try:  # the checks find their channels by role in the schema
+        from rapt.explain.physical import physical_checks as by_role
+    except ImportError:  # a tree from before the checks had their own module: by name
+        from rapt.explain.evidence import physical_checks as by_name
+
+        return by_name(obs, schema.names, actions, action_names, dt, detection, onset)
+    return by_role(obs, schema, actions, action_names, dt, detection, onset)
+
+
+def cause_at_detection(obs: np.ndarray, actions: np.ndarray | None, schema: ChannelSchema,
+                       action_names: list[str] | None, dt: float, detection: int,
+                       policy: ResponsePolicy, frozen: bool = False) -> tuple[str, list[str]]:  # fmt: skip
+    """The cause of an alarm at step ``detection`` from the log up to it.
+
+    obs: (T, D) raw readings, physical units, columns as ``schema``; actions: (T, A). The onset is
+    taken 1 s before the detection; with under :data:`REFERENCE_S` of log the checks cannot run
+    and only ``frozen`` (a staleness flag) counts as evidence.
+    """
+    checks = None
+    if detection * dt >= REFERENCE_S:
+        checks = physical_checks(obs, schema, actions, action_names, dt, detection,
+                                 max(0, detection - int(round(1.0 / dt))))  # fmt: skip
+    return policy.cause(checks, frozen)
