@@ -69,7 +69,9 @@ def test_calibrate_from_logs_reports_alarms_per_hour(osc_ckpt_dir, tmp_path):
     assert rep["false_alarms_per_hour_upper"] >= poisson_upper_bound(0, 2 / 60) - 1e-9
     assert "cannot show at most 1 false alarm" in rep["warning"] and "3.0 h" in rep["warning"]
     assert new.calibration["report"]["deployment"]["cv_false_alarms"] == rep["cv_false_alarms"]
-    assert new.calibration["report"]["n_steps"] > 5000  # refitted on the logs, not the old data
+    # refitted on the logs, not the old data (a per-hour calibration holds some of them out)
+    assert new.calibration["report"]["source"] == nominal.source
+    assert 0 < new.calibration["report"]["n_steps"] <= nominal.n_steps
     # a lenient target that two minutes can support gives no short-data warning
     _, rep2 = calibrate_from_logs(ckpt, nominal, target_per_hour=500.0, chunk_s=10.0)
     assert rep2["hours_needed_for_target"] < 2 / 60
@@ -108,16 +110,20 @@ def test_drift_report_finds_the_drifting_body_part(g1_ckpt_dir, g1_nominal, tmp_
         drifted.append(o)
     eps.obs = drifted
     p = export_lowstate_mcap(eps, tmp_path / "drift.mcap", gap_s=0.5)
-    rep = drift_report(ckpt, load_log(p, ckpt, "g1"), window_s=2.0, drift_level=0.2)
-    g = rep["groups"]
-    lp, ap = g["legs/position"], g["arms/position"]
-    assert lp["dims"] == 12 and g["legs"]["dims"] == 24  # q and dq of 12 joints (act_ is "actions")
+    log = load_log(p, ckpt, "g1")
+    rep = drift_report(ckpt, log, window_s=2.0, drift_level=0.2, min_trend_s=5.0)
+    g = rep["groups"]  # the checkpoint's declared body parts, subdivided by channel role
+    lp, ap = g["left_leg/joint_pos"], g["left_arm/joint_pos"]
+    assert lp["dims"] == 6 and g["left_leg"]["dims"] == 18  # q, dq and last action of 6 joints
     assert lp["last_relative"] > lp["relative"][0] + 0.1  # it grows with the bias
     assert lp["last_relative"] > ap["last_relative"] + 0.1
-    assert lp["trend_per_hour"] > 0 and "legs/position" in rep["drifting_groups"]
-    assert "arms/position" not in rep["drifting_groups"]
+    assert lp["trend_per_hour"] > 0 and "left_leg/joint_pos" in rep["drifting_groups"]
+    assert "right_leg/joint_pos" in rep["drifting_groups"]
+    assert "left_arm/joint_pos" not in rep["drifting_groups"]
+    # 13 s of log: no trend per hour by default
+    assert drift_report(ckpt, log, window_s=2.0)["groups"]["left_leg"]["trend_per_hour"] is None
     paths = write_drift(rep, tmp_path / "out")
-    assert json.loads(paths[0].read_text())["groups"]["legs/position"]["dims"] == 12
+    assert json.loads(paths[0].read_text())["groups"]["left_leg/joint_pos"]["dims"] == 6
     assert (tmp_path / "out" / "drift.png").stat().st_size > 1000
 
 
@@ -147,6 +153,24 @@ def test_cli_calibrate_logs_drift_and_replay(osc_ckpt_dir, tmp_path):
     except ImportError:
         pass
     r = rapt(*args)
-    assert r.returncode == 0 and "alarm event(s) in 20.0 s" in r.stdout, r.stderr
+    out = " ".join(r.stdout.split())
+    assert r.returncode == 0 and "alarm event(s)," in out and "in 20.0 s scored" in out, r.stderr
     if "--rerun" in args:
         assert (tmp_path / "replay.rrd").stat().st_size > 1000
+
+
+def test_csv_deploy_logs_become_training_episodes(tmp_path):
+    """Two CSV logs (no mapping): names from the header, rate from the rows, 5-s pieces."""
+    from rapt.robot_io.train_logs import episodes_from_logs, is_log
+
+    eps = generate_oscillators(2, 12.0, seed=3)
+    logs = [write_csv_log(eps, tmp_path / f"log{i}.csv", episode=i, t0=100.0) for i in range(2)]
+    assert all(is_log(p) for p in logs)
+    got = episodes_from_logs(logs, None, chunk_s=5.0, start_s=1.0)
+    e = got.episodes
+    assert e.dim_names == eps.dim_names and e.action_names == eps.action_names
+    assert e.dt == pytest.approx(eps.dt)
+    # 11 s per log from 1 s: pieces of 5, 6 s (the 1-s remainder joins the piece before it)
+    assert [round(x.shape[0] * e.dt) for x in e.obs] == [5, 6, 5, 6]
+    assert [m["start_s"] for m in e.meta] == pytest.approx([1.0, 6.0, 1.0, 6.0])
+    np.testing.assert_allclose(e.obs[1][0], eps.obs[0][int(round(6.0 / eps.dt))], rtol=1e-6)

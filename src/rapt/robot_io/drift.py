@@ -6,9 +6,9 @@ with the calibration's median ``base`` and local threshold ``thr``: 0 is typical
 command, actions; from the dimension names) and per body part and signal kind (``legs/position``,
 ``arms/velocity``, ...) the report gives the mean of this over the group's
 dimensions in consecutive windows of ``window_s`` seconds, the excess NLL over the median in nats,
-and a least-squares trend per hour (only over at least ``min_trend_s`` of log: a minute of data
-says nothing about an hour). A group whose last third of windows averages above ``drift_level``
-(default 0.3) is flagged as drifting, even when no single step alarms.
+and a least-squares trend per hour (only over at least ``min_trend_s``, 5 min, of log: a
+minute of data says nothing about an hour). A group whose last third of windows averages above
+``drift_level`` (default 0.3) is flagged as drifting, even when no single step alarms.
 
 The range gate counts too: per group, the fraction of steps with any channel outside the
 calibrated (or declared) range; a group is also drifting when that fraction in its last third of
@@ -60,7 +60,7 @@ def drift_report(
     window_s: float = 10.0,
     drift_level: float = 0.3,
     range_level: float = 0.05,
-    min_trend_s: float = 60.0,
+    min_trend_s: float = 300.0,
 ) -> dict[str, Any]:
     """Windowed per-group drift of ``log`` relative to the checkpoint's calibration."""
     if ckpt.calibration is None:

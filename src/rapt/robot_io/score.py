@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from rapt.checkpoint import Checkpoint
-from rapt.errors import ConfigError
+from rapt.errors import ConfigError, DataError
 from rapt.monitor.monitor import Monitor
 from rapt.monitor.verdict import Verdict
 from rapt.robot_io.mapping import Mapping, load_mapping
@@ -76,7 +76,16 @@ def read_log(
         m = load_mapping(mapping)
     if order is not None:
         m.check_layout(order[0], order[1])
-    if dt is None:
+    csv_rate = p.suffix == ".csv" and mapping is None and dt is None
+    if csv_rate:  # a CSV deploy log without a mapping: the monitor runs at the rows' rate
+        from rapt.robot_io.csv_log import read_csv_streams
+
+        streams = read_csv_streams(p, m)
+        times = streams[0].times
+        if times.size < 2:
+            raise DataError(f"{p}: {times.size} row(s); a log needs at least 2 rows")
+        dt = round(float(np.median(np.diff(times))) / 1e9, 6)
+    elif dt is None:
         if m.rate_hz is None:
             raise ConfigError(
                 f"{m.source}: no rate_hz; add 'rate_hz: 50' (the monitor rate) to the mapping"
@@ -92,7 +101,9 @@ def read_log(
         from dataclasses import replace
 
         m = replace(m, max_gap_ms=max_gap_ms)
-    if p.suffix == ".csv":
+    if csv_rate:
+        pass
+    elif p.suffix == ".csv":
         from rapt.robot_io.csv_log import read_csv_streams
 
         streams = read_csv_streams(p, m)
