@@ -178,20 +178,36 @@ def main() -> None:
     from rapt.sim.collect import episode_seed
 
     responses = tuple(a.responses.split(","))
-    jobs = [(ckpt, responses, "none", episode_seed(a.nominal_seed, i), a.seconds)
-            for i in range(a.nominal)]  # fmt: skip
     from rapt.sim import FAULTS
 
     faults = FAULTS if a.faults == "all" else a.faults.split(",")
-    for k, fault in enumerate(faults):
-        jobs += [(ckpt, responses, fault, episode_seed(a.seed, k * 1000 + i), a.seconds)
-                 for i in range(a.per_fault)]  # fmt: skip
+    jobs = []  # round robin over the categories, so a partial run is balanced
+    for i in range(max(a.per_fault, a.nominal)):
+        if i < a.nominal:
+            jobs.append((ckpt, responses, "none", episode_seed(a.nominal_seed, i), a.seconds))
+        if i < a.per_fault:
+            jobs += [(ckpt, responses, f, episode_seed(a.seed, k * 1000 + i), a.seconds)
+                     for k, f in enumerate(faults)]  # fmt: skip
+    rows_path = out / "walks.jsonl"  # one line per finished seed: an interrupted run resumes
+    done = {}
+    if rows_path.exists():
+        for line in rows_path.read_text().splitlines():
+            r = json.loads(line)
+            done[(r["fault"], r["seed"])] = r
+    todo = [j for j in jobs if (j[2], int(j[3])) not in done]
     t0 = time.time()
-    if a.workers > 1:
-        with ProcessPoolExecutor(a.workers) as ex:
-            rows = list(ex.map(run_walk, jobs))
-    else:
-        rows = [run_walk(j) for j in jobs]
+    with rows_path.open("a") as fh:
+        ex = ProcessPoolExecutor(a.workers) if a.workers > 1 else None
+        results = ex.map(run_walk, todo) if ex else map(run_walk, todo)
+        for n, r in enumerate(results, 1):
+            done[(r["fault"], r["seed"])] = r
+            fh.write(json.dumps(r) + "\n")
+            fh.flush()
+            print(f"{n}/{len(todo)} {r['fault']} seed {r['seed']}: falls "
+                  + " ".join(f"{x}={r[x]['fall_step'] >= 0:d}" for x in responses), flush=True)
+        if ex:
+            ex.shutdown()
+    rows = [done[(j[2], int(j[3]))] for j in jobs]
     table = summarise(rows, responses)
     print_table(table, responses)
     res = {"checkpoint": ckpt, "args": vars(a), "wall_s": round(time.time() - t0, 1),
