@@ -135,7 +135,8 @@ class Source:
     """A path to a time stamp in the message, ``log`` for the log time, None for the clock rule."""
     role: str = "other"
     """Channel-schema role of every name (from ``kind`` or inferred)."""
-    group: str | None = None
+    group: str | list[str] | None = None
+    """Body part of every name, or one per name."""
     envelope: list[tuple[float | None, float | None]] | None = None
     """Declared (lo, hi) per name, or None."""
     unit: str | None = None
@@ -187,7 +188,7 @@ class Mapping:
                     role=s.role,
                     joint=s.name_joints[i] if s.name_joints else None,
                     axis=axis if axis in ("x", "y", "z", "w") else None,
-                    group=s.group,
+                    group=s.group[i] if isinstance(s.group, list) else s.group,
                     lo=lo,
                     hi=hi,
                     unit=s.unit,
@@ -259,6 +260,16 @@ def _limits(value: Any, n: int, key: str, where: str) -> list[tuple[float | None
             )
         return [pair(v) for v in value]
     return [pair(value)] * n
+
+
+def _group(value: Any, n: int, where: str) -> str | list[str] | None:
+    if value is None or isinstance(value, str):
+        return value
+    if isinstance(value, list) and len(value) == n and all(isinstance(g, str) for g in value):
+        return list(value)
+    raise ConfigError(
+        f"{where}.group={value!r}; give one body-part name, or a list of {n} (one per name)"
+    )
 
 
 def _role(d: dict, fields: list[str], convert: str, joints: list[str] | None, where: str) -> str:
@@ -375,7 +386,7 @@ def _source(d: Any, joints: list[str] | None, where: str) -> Source:
         lag=lag,
         stamp=stamp,
         role=_role(d, fields, convert, own_joints, where),
-        group=None if d.get("group") is None else str(d["group"]),
+        group=_group(d.get("group"), len(names), where),
         envelope=None
         if d.get("envelope") is None
         else _limits(d["envelope"], len(names), "envelope", where),

@@ -43,12 +43,19 @@ LOWSTATE_TOPIC, CMD_TOPIC, ACTION_TOPIC = "/lowstate", "/cmd_vel", "/policy/acti
 def g1_mapping_dict(command: bool = True) -> dict:
     """The built-in G1 mapping as the YAML structure (write it out to start your own)."""
     obs = [
-        {"names": "base_ang_vel_{axis}", "topic": LOWSTATE_TOPIC, "field": "imu_state.gyroscope"},
+        {
+            "names": "base_ang_vel_{axis}",
+            "topic": LOWSTATE_TOPIC,
+            "field": "imu_state.gyroscope",
+            "kind": "gyro",
+            "group": "imu",
+        },
         {
             "names": "proj_grav_{axis}",
             "topic": LOWSTATE_TOPIC,
             "field": "imu_state.quaternion",
             "convert": "gravity_from_quat_wxyz",
+            "group": "imu",
         },
     ]
     if command:
@@ -57,6 +64,8 @@ def g1_mapping_dict(command: bool = True) -> dict:
                 "names": ["cmd_vx", "cmd_vy", "cmd_yaw"],
                 "topic": CMD_TOPIC,
                 "fields": ["linear.x", "linear.y", "angular.z"],
+                "kind": "command",
+                "group": "command",
             }
         )
     obs += [
@@ -66,14 +75,22 @@ def g1_mapping_dict(command: bool = True) -> dict:
             "field": "motor_state[:].q",
             "index": "0-28",
             "offset": "g1_default_pose",
+            "kind": "joint_position",
         },
         {
             "names": "dq_{joint}",
             "topic": LOWSTATE_TOPIC,
             "field": "motor_state[:].dq",
             "index": "0-28",
+            "kind": "joint_velocity",
         },
-        {"names": "act_{joint}", "topic": ACTION_TOPIC, "field": "data", "lag": 1},
+        {
+            "names": "act_{joint}",
+            "topic": ACTION_TOPIC,
+            "field": "data",
+            "lag": 1,
+            "kind": "last_action",
+        },
     ]
     return {
         "rate_hz": 50,
