@@ -37,15 +37,14 @@ from rapt.robot_io.resample import Resampled
 
 
 def _groups(ckpt: Checkpoint) -> dict[str, list[int]]:
+    """Body part (declared, else from the name) and body part / role (or signal kind)."""
     schema = ckpt.channel_schema()
-    declared = schema.groups()
     groups: dict[str, list[int]] = {}
     for i, n in enumerate(ckpt.dim_names):
         spec = schema.channels[i]
-        part = spec.group if declared else body_part(n)
-        if part is None:
-            continue
-        kind = spec.role if spec.role != "other" else (None if declared else signal_kind(n))
+        part = spec.group or body_part(n)
+        kind = spec.role if spec.role != "other" else signal_kind(n)
+        kind = None if kind == "other" else kind
         groups.setdefault(part, []).append(i)
         if kind:  # finer groups, e.g. legs/position: a drift in a few sensors is not averaged away
             groups.setdefault(f"{part}/{kind}", []).append(i)
