@@ -12,8 +12,10 @@ at each episode, as offline scoring does. Reported per rate:
   (median, p99, p99.9, max), over all scored ticks;
 - loss: states published vs received by rapt serve (its own counter), ticks expected vs scored;
 - CPU: user + system time of the rapt serve process while streaming / wall time (% of a core);
-- equality: every served verdict against offline scoring (``Monitor.step`` over the same
-  episodes, reset per episode): identical ``is_anomaly``, largest relative risk difference.
+- equality: every served verdict against offline scoring (``Monitor.step``) of the same stream
+  as served (reset where rapt serve's watchdog reset it, e.g. when the publisher stalled for more
+  than 1.5 periods on a loaded machine), and against scoring each published walk from its start:
+  identical ``is_anomaly``, largest relative risk difference.
 """
 
 from __future__ import annotations
@@ -27,6 +29,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from rapt.robot_io.unitree import g1_mapping
+
+LAGGED = {n for s in g1_mapping().observation if s.lag for n in s.names}
 
 
 def cpu_s(pid: int) -> float:
@@ -71,30 +77,52 @@ def run_rate(ckpt: str, eps, rate: float, seconds: float, domain: int) -> dict:
         tail = proc.communicate(timeout=30)[0]
     # ticks restart per episode in Replay.run: match verdicts to episodes by publish time
     heard = [h for h in lis.heard if not h.verdict.data_quality.startswith(("stale", "crc"))]
-    lat, same, rel, scored = [], 0, 0.0, 0
+    stale = sum(h.verdict.data_quality.startswith("stale") for h in lis.heard
+                if sent[0].times_ns[0] <= h.sent_ns <= sent[-1].times_ns[-1])
+    lagged = [i for i, n in enumerate(eps.dim_names) if n in LAGGED]
+    lat, same, rel, scored, resets, steps_seen = [], 0, 0.0, 0, 0, set()
+    same_ep, rel_ep = 0, 0.0
     starts = [p.times_ns[0] for p in sent] + [2**63]
     for i, pub in enumerate(sent):
-        mine = [h for h in heard if starts[i] <= h.verdict.state_stamp_ns < starts[i + 1]]
+        mine = sorted((h for h in heard if starts[i] <= h.verdict.state_stamp_ns < starts[i + 1]),
+                      key=lambda h: h.verdict.state_stamp_ns)
         when = dict(zip(pub.ticks, pub.times_ns))
         step = dict(zip(pub.ticks, pub.steps))
+        e = i % len(eps)
         for h in mine:
             v = h.verdict
+            s = step[v.state_tick]
             lat.append((h.received_ns - when[v.state_tick]) / 1e6)
-            w = offline[i][step[v.state_tick]]
+            # offline scoring of the stream as served: reset where the watchdog reset it, the
+            # lagged last action reading 0 at a segment start (the offline rule at a gap)
+            o = eps.obs[e][s].copy()
+            if v.t == 0:
+                mon.reset()
+                resets += 1
+                o[lagged] = 0.0
+            w = mon.step(o, eps.actions[e][s])
             same += v.is_anomaly == w.is_anomaly
             rel = max(rel, abs(v.risk - w.risk) / max(abs(w.risk), 1e-9))
+            # and against scoring the published walk once from its start (no gaps)
+            w0 = offline[i][s]
+            same_ep += v.is_anomaly == w0.is_anomaly
+            rel_ep = max(rel_ep, abs(v.risk - w0.risk) / max(abs(w0.risk), 1e-9))
             scored += 1
+            steps_seen.add((i, s))
     lat = np.asarray(lat)
     states = sum(len(p.ticks) for p in sent)
     last = max(heard, key=lambda h: h.verdict.seq).verdict
     return {
         "rate_hz": rate, "episodes": len(sent), "stream_s": round(w1 - w0, 1),
         "states_sent": states, "states_received": int(last.states_received),
-        "ticks_expected": n_eps * steps_per_ep, "ticks_scored": scored,
+        "ticks_expected": n_eps * steps_per_ep, "verdicts_scored": scored,
+        "steps_scored": len(steps_seen), "monitor_resets": resets, "stale_verdicts": stale,
         "latency_ms": {"median": float(np.median(lat)), "p99": float(np.percentile(lat, 99)),
                        "p99.9": float(np.percentile(lat, 99.9)), "max": float(lat.max())},
         "cpu_percent": round(100 * (c1 - c0) / (w1 - w0), 1),
-        "anomaly_identical": f"{same}/{scored}", "max_rel_risk_diff": rel,
+        "identical_to_offline_of_served_stream": f"{same}/{scored}", "max_rel_risk_diff": rel,
+        "identical_to_offline_of_whole_walks": f"{same_ep}/{scored}",
+        "max_rel_risk_diff_whole_walks": rel_ep,
         "deadline_misses": int(last.deadline_misses), "late_commands": int(last.late_commands),
         "bad_messages": int(last.bad_messages), "serve_tail": tail.strip().splitlines()[-1:],
     }

@@ -166,6 +166,10 @@ class Server:
         self.ws.attach(self.guard)
         self.stats = ServeStats()
         self.latched = False
+        self.last_state_ns = self.last_cmd_ns = time.monotonic_ns()
+        self.last_cmd: np.ndarray | None = None
+        self.twist = None
+        self.latest_state: np.ndarray | None = None
         self._rec: dict[str, list] = {k: [] for k in ("obs", "act", "tick", "stamp", "risk",
                                                       "is_anomaly", "data_quality", "t")}
         self._reset_stream()
@@ -349,9 +353,7 @@ class Server:
         wait_ns = int(cfg.command_wait * period)
         start = time.monotonic_ns()
         end = start + int(cfg.duration_s * 1e9) if cfg.duration_s else None
-        self.last_state_ns = start
-        self.last_cmd, self.last_cmd_ns, self.twist = None, start, None
-        self.latest_state = None
+        self.last_state_ns = self.last_cmd_ns = start
         next_stale = start + stale_ns
         self.log(f"rapt serve: listening on domain {cfg.domain}"
                  f"{' interface ' + cfg.interface if cfg.interface else ''} for rt/lowstate"
