@@ -22,8 +22,7 @@ DOC = ROOT / "docs" / "architecture.md"
 # imported package). An entry that no longer occurs fails test_known_back_edges_still_exist, so
 # the list only shrinks; a new back edge is never added here, it is fixed.
 KNOWN_BACK_EDGES = {
-    ("rapt.demo", "cli"): "demo.py uses rapt.cli._common's console and tables",
-    ("rapt.explain.keyframe", "sim"): "keyframe rendering draws the G1 with rapt.sim.render",
+    ("rapt.explain.keyframe", "sim"): "keyframe rendering draws the G1 with rapt.sim.render/scene",
 }
 
 

@@ -1,4 +1,4 @@
-"""Every registered baseline keeps the fit/score/stream contract (quick configs)."""
+"""Every registered baseline, and RAPT itself, keeps the fit/score/stream contract (quick configs)."""
 
 from __future__ import annotations
 
@@ -8,11 +8,21 @@ import numpy as np
 import pytest
 
 from rapt.baselines import REGISTRY, Detector, StreamScorer, detector_class, make_detector
+from rapt.baselines.rapt_detector import RaptDetector, RaptDetectorConfig
 from rapt.data import Episodes
 from rapt.data.synthetic import generate_oscillators
 from rapt.errors import ConfigError, DataError, NotFittedError
 
 NAMES = sorted(REGISTRY)
+ALL = [*NAMES, "rapt"]
+
+
+def build(name: str):
+    """A detector with its quick budget: a registered baseline, or RAPT (reconstruction: the
+    contract's episodes carry no actions)."""
+    if name == "rapt":
+        return RaptDetector(RaptDetectorConfig.quick(objective="reconstruction"))
+    return make_detector(name, quick=True)
 
 
 @pytest.fixture(scope="module")
@@ -28,9 +38,9 @@ def episodes() -> Episodes:
     return Episodes(obs=[full.obs[0], full.obs[1][:77], short], dim_names=full.dim_names)
 
 
-@pytest.fixture(scope="module", params=NAMES)
+@pytest.fixture(scope="module", params=ALL)
 def fitted(request, train):
-    return make_detector(request.param, quick=True).fit(train, seed=0)
+    return build(request.param).fit(train, seed=0)
 
 
 def test_registry_names_the_four_baselines_of_the_paper():
@@ -60,7 +70,8 @@ def test_scores_are_finite_and_one_array_per_episode(fitted, episodes):
 def test_scores_are_causal(fitted, episodes):
     """Changing the observations after step t leaves the scores up to t unchanged."""
     t = 40
-    before = fitted.score(episodes)[0]
+    alone = Episodes(obs=[episodes.obs[0]], dim_names=episodes.dim_names)  # the same batch layout
+    before = fitted.score(alone)[0]
     obs = episodes.obs[0].copy()
     obs[t + 1 :] += np.random.default_rng(0).normal(0, 3.0, obs[t + 1 :].shape).astype(np.float32)
     after = fitted.score(Episodes(obs=[obs], dim_names=episodes.dim_names))[0]
@@ -87,31 +98,33 @@ def test_two_streams_do_not_share_state(fitted, episodes):
     assert [a.step(o) for o in obs] == pytest.approx(first, rel=1e-6)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_the_same_seed_gives_the_same_scores(name, train, episodes):
-    one = make_detector(name, quick=True).fit(train, seed=3).score(episodes)
-    two = make_detector(name, quick=True).fit(train, seed=3).score(episodes)
+    one = build(name).fit(train, seed=3).score(episodes)
+    two = build(name).fit(train, seed=3).score(episodes)
     for a, b in zip(one, two):
         np.testing.assert_array_equal(a, b)
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_scoring_before_fit_says_to_fit(name, episodes):
-    det = make_detector(name, quick=True)
+    det = build(name)
     with pytest.raises(NotFittedError, match=r"not fitted: call fit\(\) first"):
         det.score(episodes)
     with pytest.raises(NotFittedError, match=r"not fitted: call fit\(\) first"):
         det.stream()
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", ALL)
 def test_fitted_attributes_end_in_underscore_and_are_set_only_by_fit(name, train):
-    """Before fit no attribute ends in '_'; fit sets norm_, dim_names_, history_ and the model's."""
-    det = make_detector(name, quick=True)
+    """Before fit no attribute ends in '_'; fit sets dim_names_, history_ and the model's."""
+    det = build(name)
+    assert isinstance(det, Detector)
     public = lambda d: {k for k in vars(d) if k.endswith("_") and not k.startswith("_")}  # noqa: E731
     assert public(det) == set() and not det.is_fitted and "not fitted" in repr(det)
     det.fit(train, seed=0)
-    assert {"norm_", "dim_names_", "history_", *det._fitted_attrs} <= public(det)
+    expected = {"dim_names_", "history_", *getattr(det, "_fitted_attrs", ("checkpoint_",))}
+    assert expected <= public(det)
     assert det.is_fitted and det.dim_names_ == train.dim_names and "not fitted" not in repr(det)
     assert not any(k in vars(det) for k in ("net", "norm", "center", "forest", "history"))
 

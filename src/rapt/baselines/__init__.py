@@ -1,5 +1,6 @@
 """The paper's baseline detectors (Isolation Forest, Deep SVDD, LSTM-VAE, PatchAD) behind one
-fit/score/stream contract, and the shared threshold gate they are evaluated with.
+fit/score/stream contract (which RAPT itself keeps too: :class:`RaptDetector`), and the shared
+threshold gate they are evaluated with.
 
     det = make_detector("lstm_vae").fit(nominal_train)
     gate = ScoreGate.fit(det.score(nominal_calib), nominal_calib.obs, hybrid=True)
@@ -8,6 +9,8 @@ fit/score/stream contract, and the shared threshold gate they are evaluated with
 
 from rapt.baselines.base import Detector, StreamScorer
 from rapt.baselines.gate import ScoreGate
+from rapt.baselines.rapt_detector import RaptDetector, RaptDetectorConfig
 from rapt.baselines.registry import REGISTRY, detector_class, make_detector
 
-__all__ = ["REGISTRY", "Detector", "ScoreGate", "StreamScorer", "detector_class", "make_detector"]
+__all__ = ["REGISTRY", "Detector", "RaptDetector", "RaptDetectorConfig", "ScoreGate", "StreamScorer",
+           "detector_class", "make_detector"]  # fmt: skip

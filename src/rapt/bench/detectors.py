@@ -1,8 +1,15 @@
 """Every benchmark detector behind one adapter: fit on nominal data, score once, gate per variant.
 
-A detector's raw output on an episode set is computed once; the ``model_only`` and ``hybrid``
-variants differ only in the gate fitted on the nominal calibration set (the hybrid adds the
-range gate on raw observations), so both variants see exactly the same model.
+Each detector, RAPT included, keeps the :class:`rapt.baselines.base.Detector` contract
+(``fit``/``score``/``stream``); the adapter adds the decision rule it is evaluated with. A
+detector's raw output on an episode set is computed once; the ``model_only`` and ``hybrid``
+variants differ only in the gate fitted on the nominal calibration set (the hybrid adds the range
+gate on raw observations), so both variants see exactly the same model. Two rules:
+
+* RAPT (``rapt_fd``, ``rapt_recon``): its own per-dimension gates, fitted on the detector's
+  per-dimension traces; latency is the deployed monitor's;
+* the baselines: the shared :class:`~rapt.baselines.gate.ScoreGate` on the scalar score; latency
+  is the detector's stream's.
 """
 
 from __future__ import annotations
@@ -12,70 +19,43 @@ from typing import Any
 
 import numpy as np
 
-from rapt.bench.config import BASELINES, BenchConfig
+from rapt.bench.config import RAPT_DETECTORS, BenchConfig
 from rapt.data import Episodes
 
 
-class RaptAdapter:
-    """RAPT with the dynamics (``rapt_fd``) or reconstruction (``rapt_recon``) objective."""
+class RaptGates:
+    """RAPT's own gates (:func:`rapt.calibrate.gates.fit_calibration`) over its traces."""
 
-    def __init__(self, name: str, cfg: BenchConfig):
-        self.name, self.cfg = name, cfg
-        self.objective = "forward_dynamics" if name == "rapt_fd" else "reconstruction"
-        self.ckpt = None
+    @staticmethod
+    def raw(det, episodes: Episodes) -> list:
+        return det.traces(episodes)
 
-    def fit(self, train: Episodes, val: Episodes, seed: int, out_dir=None) -> RaptAdapter:
-        from rapt.model import preset
-        from rapt.train.config import TrainConfig
-        from rapt.train.trainer import train_model
-
-        model = preset(self.cfg.preset, train.obs_dim, train.action_dim, objective=self.objective)
-        tcfg = TrainConfig(max_updates=self.cfg.max_updates, eval_every=100, patience=6, seed=seed)
-        self.ckpt = train_model(train, val, model, tcfg, out_dir=out_dir, progress=False)
-        return self
-
-    def raw(self, episodes: Episodes) -> list:
-        from rapt.monitor.scorer import Scorer
-
-        return Scorer(self.ckpt).score_episodes(episodes)
-
-    def fit_gate(self, calib_raw: list, hybrid: bool):
+    @staticmethod
+    def fit_gate(det, calib_raw: list, hybrid: bool):
         from rapt.calibrate.gates import GateConfig, fit_calibration
 
-        return fit_calibration(calib_raw, self.ckpt.dim_names, GateConfig(use_range=hybrid))
+        return fit_calibration(calib_raw, det.dim_names_, GateConfig(use_range=hybrid))
 
     @staticmethod
     def risk(gate, raw_i) -> np.ndarray:
         return gate.episode_risk(*raw_i)
 
-    def latency(self, gate, episode, steps: int) -> dict[str, float]:
-        """Latency of the deployed monitor (default backend) with this gate."""
-        from rapt.monitor.monitor import BatchMonitor, Monitor
-        from rapt.monitor.scorer import Scorer
-
-        mon = Monitor(BatchMonitor(Scorer(self.ckpt), gate))
-        act = episode.actions
-        return _time_stream(lambda t: mon.step(episode.obs[t], None if act is None else act[t]),
-                            len(episode.obs), steps, mon.reset)  # fmt: skip
+    @staticmethod
+    def stream(det, gate):
+        """The deployed monitor (default backend) with this gate: (step(obs, action), reset)."""
+        mon = det.monitor(gate)
+        return mon.step, mon.reset
 
 
-class BaselineAdapter:
-    """A :mod:`rapt.baselines` detector with the shared score gate."""
+class ScoreGates:
+    """The shared :class:`~rapt.baselines.gate.ScoreGate` on a detector's scalar score."""
 
-    def __init__(self, name: str, cfg: BenchConfig):
-        from rapt.baselines import make_detector
+    @staticmethod
+    def raw(det, episodes: Episodes) -> list:
+        return list(zip(det.score(episodes), episodes.obs))
 
-        self.name, self.cfg = name, cfg
-        self.det = make_detector(name, quick=cfg.quick_baselines)
-
-    def fit(self, train: Episodes, val: Episodes, seed: int, out_dir=None) -> BaselineAdapter:
-        self.det.fit(train, val, seed=seed)
-        return self
-
-    def raw(self, episodes: Episodes) -> list:
-        return list(zip(self.det.score(episodes), episodes.obs))
-
-    def fit_gate(self, calib_raw: list, hybrid: bool):
+    @staticmethod
+    def fit_gate(det, calib_raw: list, hybrid: bool):
         from rapt.baselines.gate import ScoreGate
 
         return ScoreGate.fit([s for s, _ in calib_raw], [o for _, o in calib_raw], hybrid=hybrid)
@@ -84,17 +64,57 @@ class BaselineAdapter:
     def risk(gate, raw_i) -> np.ndarray:
         return gate.episode_risk(*raw_i)
 
+    @staticmethod
+    def stream(det, gate):
+        stream = det.stream()
+        return stream.step, stream.reset
+
+
+def make_detector(name: str, cfg: BenchConfig):
+    """The benchmark's detector ``name`` with the run's budget (not fitted)."""
+    if name in RAPT_DETECTORS:
+        from rapt.baselines.rapt_detector import RaptDetector, RaptDetectorConfig
+
+        objective = "forward_dynamics" if name == "rapt_fd" else "reconstruction"
+        return RaptDetector(RaptDetectorConfig(objective=objective, preset=cfg.preset,
+                                               max_updates=cfg.max_updates))  # fmt: skip
+    from rapt.baselines import make_detector as make_baseline
+
+    return make_baseline(name, quick=cfg.quick_baselines)
+
+
+class BenchAdapter:
+    """One benchmark detector with its gate rule (see the module docstring)."""
+
+    def __init__(self, name: str, cfg: BenchConfig):
+        self.name, self.cfg = name, cfg
+        self.det = make_detector(name, cfg)
+        self.gates = RaptGates if name in RAPT_DETECTORS else ScoreGates
+
+    def fit(self, train: Episodes, val: Episodes, seed: int) -> BenchAdapter:
+        self.det.fit(train, val, seed=seed)
+        return self
+
+    def raw(self, episodes: Episodes) -> list:
+        """The detector's output on ``episodes``, once per set: what the gates are fitted on."""
+        return self.gates.raw(self.det, episodes)
+
+    def fit_gate(self, calib_raw: list, hybrid: bool):
+        return self.gates.fit_gate(self.det, calib_raw, hybrid)
+
+    def risk(self, gate, raw_i) -> np.ndarray:
+        return self.gates.risk(gate, raw_i)
+
     def latency(self, gate, episode, steps: int) -> dict[str, float]:
-        stream = self.det.stream()
+        """Per-step latency of the deployed detector with this gate."""
+        step, reset = self.gates.stream(self.det, gate)
         act = episode.actions
-        return _time_stream(lambda t: stream.step(episode.obs[t], None if act is None else act[t]),
-                            len(episode.obs), steps, stream.reset)  # fmt: skip
+        return _time_stream(lambda t: step(episode.obs[t], None if act is None else act[t]),
+                            len(episode.obs), steps, reset)  # fmt: skip
 
 
-def make_adapter(name: str, cfg: BenchConfig):
-    if name in BASELINES:
-        return BaselineAdapter(name, cfg)
-    return RaptAdapter(name, cfg)
+def make_adapter(name: str, cfg: BenchConfig) -> BenchAdapter:
+    return BenchAdapter(name, cfg)
 
 
 def _time_stream(step, length: int, steps: int, reset) -> dict[str, Any]:
