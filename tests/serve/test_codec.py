@@ -30,6 +30,11 @@ class TestUnitreeInterface:
         assert (ls.fields["tick"][1], ls.fields["imu_state"][1], ls.fields["motor_state"][1],
                 ls.fields["crc"][1]) == (12, 16, 72, 2088)
         assert ls["motor_state"].shape == (35,)
+        from cyclonedds.idl._type_normalize import get_extended_type_hints
+
+        hints = get_extended_type_hints(idl.LowState_)
+        assert hints["mode_machine"].__metadata__ == ("byte",)  # IDL octet, as Unitree declares
+        assert hints["tick"].__metadata__ == ("uint32",)
 
     def test_fast_codec_equals_cyclonedds_serialisation(self, rng):
         """decode/encode give exactly what cyclonedds-python serialises, both directions."""

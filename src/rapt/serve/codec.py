@@ -24,7 +24,7 @@ import numpy as np
 
 from rapt.serve import idl
 
-_PRIM = {"uint8": "u1", "int16": "<i2", "uint16": "<u2", "int32": "<i4", "uint32": "<u4",
+_PRIM = {"uint8": "u1", "byte": "u1", "int16": "<i2", "uint16": "<u2", "int32": "<i4", "uint32": "<u4",
          "float32": "<f4", "bool": "u1"}  # fmt: skip
 CDR_LE_HEADERS = (b"\x00\x01", b"\x00\x07")
 """Encapsulation ids of little-endian plain CDR (XCDR1) and plain CDR2 (XCDR2)."""

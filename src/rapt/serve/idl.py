@@ -1,8 +1,11 @@
 """DDS message types: Unitree's ``unitree_hg`` low-level interface and rapt's verdict.
 
-The ``unitree_hg`` structs follow Unitree's published G1 / H1-2 interface (unitree_sdk2 IDL,
-``unitree_hg::msg::dds_``): the same type names, field order and field types, so a real robot's
-``rt/lowstate`` and ``rt/lowcmd`` match them. Written here from the interface description.
+The ``unitree_hg`` structs follow Unitree's published G1 / H1-2 interface (``unitree_hg::msg::
+dds_``): the same type names, field order and field types, so that a real robot's ``rt/lowstate``
+and ``rt/lowcmd`` match them. Written here from the interface description: the SDK 2
+documentation's IDL (``octet`` for the 1-byte fields) and the ``unitree_hg`` message files of
+Unitree's ROS 2 package (which list the motor structs' fields as below; the documentation page
+shows the unitree_go motor fields there). ``octet`` and ``uint8`` put the same byte on the wire.
 
 Byte layout of the C structs (natural alignment, what the CRC covers, see :mod:`rapt.serve.crc`)::
 
@@ -27,13 +30,13 @@ require("cyclonedds", extra="dds", purpose="rapt serve (the robot's DDS bus)")
 from cyclonedds.idl import IdlStruct  # noqa: E402
 from cyclonedds.idl.types import (  # noqa: E402
     array,
+    byte,
     float32,
     float64,
     int16,
     int32,
     int64,
     sequence,
-    uint8,
     uint32,
 )
 
@@ -49,7 +52,7 @@ def _zeros(n: int, value=0):
 class MotorCmd_(IdlStruct, typename="unitree_hg.msg.dds_.MotorCmd_"):
     """One motor's command: the driver applies tau + kp (q - q_m) + kd (dq - dq_m)."""
 
-    mode: uint8 = 0
+    mode: byte = 0
     q: float32 = 0.0
     dq: float32 = 0.0
     tau: float32 = 0.0
@@ -62,7 +65,7 @@ class MotorCmd_(IdlStruct, typename="unitree_hg.msg.dds_.MotorCmd_"):
 class MotorState_(IdlStruct, typename="unitree_hg.msg.dds_.MotorState_"):
     """One motor's measured state (rad, rad/s, N m)."""
 
-    mode: uint8 = 0
+    mode: byte = 0
     q: float32 = 0.0
     dq: float32 = 0.0
     ddq: float32 = 0.0
@@ -90,14 +93,14 @@ class LowState_(IdlStruct, typename="unitree_hg.msg.dds_.LowState_"):
     """``rt/lowstate``: what the robot publishes (500 Hz on a G1)."""
 
     version: array[uint32, 2] = _zeros(2)
-    mode_pr: uint8 = 0
-    mode_machine: uint8 = 0
+    mode_pr: byte = 0
+    mode_machine: byte = 0
     tick: uint32 = 0
     imu_state: IMUState_ = field(default_factory=IMUState_)
     motor_state: array[MotorState_, N_MOTORS] = field(
         default_factory=lambda: [MotorState_() for _ in range(N_MOTORS)]
     )
-    wireless_remote: array[uint8, 40] = _zeros(40)
+    wireless_remote: array[byte, 40] = _zeros(40)
     reserve: array[uint32, 4] = _zeros(4)
     crc: uint32 = 0
 
@@ -106,8 +109,8 @@ class LowState_(IdlStruct, typename="unitree_hg.msg.dds_.LowState_"):
 class LowCmd_(IdlStruct, typename="unitree_hg.msg.dds_.LowCmd_"):
     """``rt/lowcmd``: what the policy sends (the robot drops a command whose CRC is wrong)."""
 
-    mode_pr: uint8 = 0
-    mode_machine: uint8 = 0
+    mode_pr: byte = 0
+    mode_machine: byte = 0
     motor_cmd: array[MotorCmd_, N_MOTORS] = field(
         default_factory=lambda: [MotorCmd_() for _ in range(N_MOTORS)]
     )
@@ -182,9 +185,9 @@ class KeyValue_(IdlStruct, typename="diagnostic_msgs.msg.dds_.KeyValue_"):
 
 @dataclass
 class DiagnosticStatus_(IdlStruct, typename="diagnostic_msgs.msg.dds_.DiagnosticStatus_"):
-    """level: 0 OK, 1 WARN, 2 ERROR, 3 STALE (ROS 2 ``byte``)."""
+    """level: 0 OK, 1 WARN, 2 ERROR, 3 STALE (ROS 2 ``byte``, IDL octet)."""
 
-    level: uint8 = 0
+    level: byte = 0
     name: str = ""
     message: str = ""
     hardware_id: str = ""
