@@ -247,6 +247,8 @@ def test_calibrate_logs_keeps_the_gate_settings_it_is_not_given(jackal_ckpt, jac
     )
     r = cli("calibrate-logs", ck, JACKAL, "-m", jackal_yaml, "--persistence", "3")
     assert r.returncode != 0 and "write K/N" in r.stderr + r.stdout
+    r = cli("calibrate-logs", ck, JACKAL, "-m", jackal_yaml, "--target-far", 0.01)
+    assert r.returncode != 0 and "only acts in target_far mode" in " ".join(r.stdout.split())
 
 
 def test_calibrate_from_logs_applies_every_gate_option(jackal_trained, jackal_yaml, tmp_path):

@@ -129,7 +129,13 @@ def recalibration_config(ckpt, **given):
         raise ConfigError(
             f"gate option(s) {unknown} are not gate settings here; known: {sorted(known)}"
         )
-    return replace(base, **changes), sorted(changes)
+    cfg = replace(base, **changes)
+    if "target_far" in changes and cfg.mode != "target_far":
+        raise ConfigError(
+            f"--target-far {changes['target_far']:g} only acts in target_far mode and the gates "
+            f"are in {cfg.mode} mode; add --mode target_far or leave --target-far out"
+        )
+    return cfg, sorted(changes)
 
 
 def run_calibrate_logs(
