@@ -138,6 +138,30 @@ def recalibration_config(ckpt, **given):
     return cfg, sorted(changes)
 
 
+def describe_gates(cfg) -> str:
+    """The gate settings a user can choose, in one line."""
+    from dataclasses import asdict
+
+    c = asdict(cfg)
+    onoff = lambda k: "on" if c[k] else "off"  # noqa: E731
+    parts = [f"mode {c['mode']}"]
+    if c["mode"] == "per_hour" and "target_per_hour" in c:
+        parts.append(f"target {c['target_per_hour']:g}/h")
+    parts += [
+        f"k_local {c['k_local']:g}",
+        f"k_global {c['k_global']:g}",
+        f"range {onoff('use_range')}",
+    ]
+    if "use_cusum" in c and c["mode"] == "per_hour":
+        parts.append(f"cusum {onoff('use_cusum')}")
+    parts += [
+        f"warmup {c['warmup_steps']}",
+        f"persistence {c['persistence_k']}/{c['persistence_n']}",
+        f"latch {onoff('latch')}",
+    ]
+    return ", ".join(parts)
+
+
 def run_calibrate_logs(
     checkpoint: Path,
     logs: list[Path],
@@ -167,12 +191,7 @@ def run_calibrate_logs(
         f"calibrated on {rep['minutes']:.1f} min of nominal logs ({rep['segments']} segments) "
         f"-> {out or checkpoint}"
     )
-    console.print(
-        f"gates: mode {cfg.mode}, k_local {cfg.k_local:g}, k_global {cfg.k_global:g}, range "
-        f"{'on' if cfg.use_range else 'off'}, warmup {cfg.warmup_steps}, persistence "
-        f"{cfg.persistence_k}/{cfg.persistence_n}, latch {'on' if cfg.latch else 'off'}"
-        + (f" ({kept})" if kept else "")
-    )
+    console.print(f"gates: {describe_gates(cfg)}" + (f" ({kept})" if kept else ""))
     console.print(
         f"false alarms per hour (cross-validated): {rep['false_alarms_per_hour']:.2f} "
         f"({rep['cv_false_alarms']} in {rep['minutes']:.1f} min); {confidence:.0%} upper bound "
@@ -204,6 +223,9 @@ def calibrate_logs(
     warmup: int | None = typer.Option(None, help="Steps after reset with the model gates masked."),
     persistence: str | None = typer.Option(None, help="K/N persistence rule, e.g. 3/5."),
     latch: bool | None = typer.Option(None, "--latch/--no-latch", help="Latch alarms."),
+    cusum: bool | None = typer.Option(
+        None, "--cusum/--no-cusum", help="per_hour mode: the evidence-accumulation gate."
+    ),
     max_gap_ms: float | None = typer.Option(None, help="Silence that counts as a gap."),
     out: Path | None = typer.Option(None, help="Write to another directory (default: in place)."),
     json_out: Path | None = typer.Option(None, "--json", help="Write the report as JSON here."),
@@ -223,8 +245,11 @@ def calibrate_logs(
         mode=mode, target_far=target_far, k_local=k_local, k_global=k_global,
         use_range=use_range, warmup_steps=warmup, persistence=persistence, latch=latch,
     )  # fmt: skip
-    if "target_per_hour" in {f.name for f in fields(GateConfig)}:
+    known = {f.name for f in fields(GateConfig)}
+    if "target_per_hour" in known:
         gate_opts["target_per_hour"] = target_per_hour  # the calibration's own target rate
+    if cusum is not None:  # refused by recalibration_config where GateConfig has no such gate
+        gate_opts["use_cusum"] = cusum
     cfg, changed = recalibration_config(Checkpoint.load(checkpoint), **gate_opts)
     kept = "set here: " + ", ".join(changed) + "; the rest kept" if changed else "kept"
     run_calibrate_logs(
