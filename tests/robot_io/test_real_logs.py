@@ -349,3 +349,27 @@ def test_injected_imu_fault_is_detected_and_nominal_stays_within_the_bound(
     hours = nominal.size * 0.02 / 3600
     assert _events(nominal) <= report["false_alarms_per_hour_upper"] * hours
     assert nominal.mean() < 0.05
+
+
+def test_bad_input_names_the_entry_the_value_and_the_fix(jackal_yaml, tmp_path):
+    """A misspelt field, a window past the end, log options on episode files: clear errors."""
+    from rapt.errors import ConfigError, DataError
+    from rapt.robot_io.score import read_log
+
+    bad = {"rate_hz": 50, "observation": [{"names": "w_{axis}", "topic": "/imu/data",
+                                           "field": "angular_velocty"}]}  # fmt: skip
+    with pytest.raises(DataError) as e:
+        read_log(JACKAL, bad)
+    msg = str(e.value)
+    assert "observation[0]: topic /imu/data (sensor_msgs/msg/Imu)" in msg
+    assert (
+        "no field 'angular_velocty'" in msg
+        and "'angular_velocity'" in msg
+        and "fix 'field:'" in msg
+    )
+    with pytest.raises(DataError, match=r"no time when every source has data in the window \[70.0"):
+        read_log(JACKAL, jackal_yaml, start_s=70)
+    r = cli("train", tmp_path / "eps.npz", "--start", 1, "-o", tmp_path / "ck")
+    assert r.returncode != 0 and "--start, --end and --chunk-s apply to robot logs" in r.stdout
+    with pytest.raises(ConfigError, match="no rate_hz; add 'rate_hz: 50'"):
+        read_log(JACKAL, {k: v for k, v in bad.items() if k != "rate_hz"})
