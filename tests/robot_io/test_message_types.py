@@ -207,3 +207,39 @@ def test_protobuf_mcap_with_its_schema_decodes(tmp_path):
     w_s, t_s = read_streams(p, m)
     np.testing.assert_array_equal(w_s.values[3], [3, -3, 0.5])
     np.testing.assert_array_equal(t_s.values[:, 0], 30.0)
+
+
+TWIST = """\
+geometry_msgs/Vector3 linear
+geometry_msgs/Vector3 angular
+================================================================================
+MSG: geometry_msgs/Vector3
+float64 x
+float64 y
+float64 z
+"""
+
+
+def test_nested_messages_in_fields_give_all_their_components(tmp_path):
+    """fields: [linear, angular] of a Twist gives 6 values; a wrong name count says so."""
+    from mcap_ros2.writer import Writer
+
+    p = tmp_path / "tw.mcap"
+    with open(p, "wb") as f:
+        w = Writer(f)
+        schema = w.register_msgdef("geometry_msgs/msg/Twist", TWIST)
+        for k in range(N):
+            msg = {"linear": {"x": k, "y": 1, "z": 2}, "angular": {"x": 3, "y": 4, "z": 5}}
+            w.write_message("/cmd", schema, msg, log_time=T0 + k * DT_NS, publish_time=T0)
+        w.finish()
+    names = ["vx", "vy", "vz", "wx", "wy", "wz"]
+    m = mapping_from_dict(
+        {"observation": [{"names": names, "topic": "/cmd", "fields": ["linear", "angular"]}]}
+    )
+    (s,) = read_streams(p, m)
+    np.testing.assert_array_equal(s.values[7], [7, 1, 2, 3, 4, 5])
+    m = mapping_from_dict(
+        {"observation": [{"names": names[:5], "topic": "/cmd", "fields": ["linear", "angular"]}]}
+    )
+    with pytest.raises(DataError, match="gives 6 values for 5 names; fix 'index:' or 'names:'"):
+        read_streams(p, m)

@@ -356,10 +356,11 @@ def _source(d: Any, joints: list[str] | None, where: str) -> Source:
             f"{where}: 'fields' must be a list of paths such as linear.x; got {fields!r}"
         )
     convert = d.get("convert", "none")
-    if "fields" in d and convert == "none" and len(fields) != len(names):
+    if "fields" in d and convert == "none" and len(fields) > len(names):
         raise ConfigError(
-            f"{where}: {len(fields)} fields for {len(names)} names; give one per name (a path "
-            "to a nested message such as angular_velocity counts its components: use 'field:')"
+            f"{where}: {len(fields)} fields for {len(names)} names; give one name per value (each "
+            "field gives at least one; a nested message such as angular_velocity gives its "
+            "components)"
         )
     if convert not in CONVERSIONS:
         raise ConfigError(f"{where}.convert={convert!r}; choose one of {list(CONVERSIONS)}")
