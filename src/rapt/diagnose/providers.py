@@ -21,7 +21,8 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from rapt._deps import require
-from rapt.diagnose.taxonomy import Cause
+from rapt.diagnose.constrained import answer_grammar, answer_schema
+from rapt.diagnose.taxonomy import DEFAULT_TAXONOMY, Cause
 from rapt.errors import ConfigError, RaptError
 
 PROVIDERS = ("offline", "none", "openai", "anthropic", "llama-cpp")
@@ -70,9 +71,17 @@ class OpenAICompatible:
 
     def __init__(self, model: str, base_url: str = "https://api.openai.com/v1",
                  api_key_env: str = "OPENAI_API_KEY", timeout: float = 60.0,
-                 send_images: bool = True):
+                 send_images: bool = True, taxonomy: list[Cause] | None = None):
         self.model, self.base_url, self.timeout = model, base_url.rstrip("/"), timeout
         self.api_key_env, self.send_images = api_key_env, send_images
+        self.schema = answer_schema(taxonomy or DEFAULT_TAXONOMY)
+
+    def body(self, content: list[dict]) -> dict:
+        """The request: the answer held to :func:`answer_schema` (``response_format``)."""
+        return {"model": self.model, "temperature": 0,
+                "messages": [{"role": "user", "content": content}],
+                "response_format": {"type": "json_schema", "json_schema": {
+                    "name": "rapt_diagnosis", "strict": True, "schema": self.schema}}}
 
     def complete(self, prompt: str, images: list[Path]) -> str:
         content: list[dict] = [{"type": "text", "text": prompt}]
@@ -81,9 +90,7 @@ class OpenAICompatible:
                          "image_url": {"url": f"data:image/png;base64,{_b64(p)}"}} for p in images]
         key = _key(self.api_key_env, required=False)  # local servers need none
         headers = {"authorization": f"Bearer {key}"} if key else {}
-        out = _post(f"{self.base_url}/chat/completions",
-                    {"model": self.model, "temperature": 0,
-                     "messages": [{"role": "user", "content": content}]}, headers, self.timeout)
+        out = _post(f"{self.base_url}/chat/completions", self.body(content), headers, self.timeout)
         try:
             return out["choices"][0]["message"]["content"]
         except (KeyError, IndexError, TypeError):
@@ -96,9 +103,20 @@ class Anthropic:
     name = "anthropic"
 
     def __init__(self, model: str, base_url: str = "https://api.anthropic.com",
-                 api_key_env: str = "ANTHROPIC_API_KEY", timeout: float = 60.0):
+                 api_key_env: str = "ANTHROPIC_API_KEY", timeout: float = 60.0,
+                 taxonomy: list[Cause] | None = None):
         self.model, self.base_url, self.timeout = model, base_url.rstrip("/"), timeout
         self.api_key_env = api_key_env
+        self.schema = answer_schema(taxonomy or DEFAULT_TAXONOMY)
+
+    def body(self, content: list[dict]) -> dict:
+        """The request: the answer is the input of a forced tool whose schema is
+        :func:`answer_schema`."""
+        return {"model": self.model, "max_tokens": 1024,
+                "messages": [{"role": "user", "content": content}],
+                "tools": [{"name": "report_diagnosis", "input_schema": self.schema,
+                           "description": "Report the three most likely root causes."}],
+                "tool_choice": {"type": "tool", "name": "report_diagnosis"}}
 
     def complete(self, prompt: str, images: list[Path]) -> str:
         content: list[dict] = [{"type": "image", "source": {"type": "base64",
@@ -106,11 +124,11 @@ class Anthropic:
         content.append({"type": "text", "text": prompt})
         headers = {"x-api-key": _key(self.api_key_env, required=True) or "",
                    "anthropic-version": "2023-06-01"}
-        out = _post(f"{self.base_url}/v1/messages",
-                    {"model": self.model, "max_tokens": 1024,
-                     "messages": [{"role": "user", "content": content}]}, headers, self.timeout)
+        out = _post(f"{self.base_url}/v1/messages", self.body(content), headers, self.timeout)
         try:
-            return "".join(b.get("text", "") for b in out["content"])
+            blocks = out["content"]
+            tool = [b["input"] for b in blocks if b.get("type") == "tool_use"]
+            return json.dumps(tool[0]) if tool else "".join(b.get("text", "") for b in blocks)
         except (KeyError, TypeError):
             raise ProviderError("messages answer has no content blocks") from None
 
@@ -120,16 +138,21 @@ class LlamaCpp:
 
     name = "llama-cpp"
 
-    def __init__(self, model_path: str, n_ctx: int = 8192, max_tokens: int = 512):
+    def __init__(self, model_path: str, n_ctx: int = 8192, max_tokens: int = 512,
+                 taxonomy: list[Cause] | None = None):
         llama_cpp = require("llama_cpp", extra="llm", purpose="the llama-cpp provider")
         if not Path(model_path).exists():
             raise ConfigError(f"--model {model_path}: no such GGUF file")
         self.llm = llama_cpp.Llama(model_path=model_path, n_ctx=n_ctx, verbose=False)
         self.max_tokens = max_tokens
+        # decoding is constrained to the answer grammar: the model cannot say anything else
+        self.grammar = llama_cpp.LlamaGrammar.from_string(
+            answer_grammar(taxonomy or DEFAULT_TAXONOMY), verbose=False)
 
     def complete(self, prompt: str, images: list[Path]) -> str:
         out = self.llm.create_chat_completion(messages=[{"role": "user", "content": prompt}],
-                                              max_tokens=self.max_tokens, temperature=0)
+                                              max_tokens=self.max_tokens, temperature=0,
+                                              grammar=self.grammar)
         return out["choices"][0]["message"]["content"]
 
 
@@ -153,8 +176,10 @@ class NoProvider:
 
 def make_provider(name: str, model: str | None = None, base_url: str | None = None,
                   api_key_env: str | None = None, timeout: float = 60.0,
-                  out_dir: str | os.PathLike = ".") -> Provider | None:
-    """Build a provider by name; ``offline`` gives None (the rule-based classifier)."""
+                  out_dir: str | os.PathLike = ".",
+                  taxonomy: list[Cause] | None = None) -> Provider | None:
+    """Build a provider by name; ``offline`` gives None (the classifier alone). Model providers
+    are held to the answer schema / grammar of ``taxonomy`` (default the 21 classes)."""
     if name not in PROVIDERS:
         raise ConfigError(f"unknown provider {name!r}; known: {', '.join(PROVIDERS)}")
     if name == "offline":
@@ -165,25 +190,36 @@ def make_provider(name: str, model: str | None = None, base_url: str | None = No
         raise ConfigError(f"provider {name!r} needs --model (a model name, or a GGUF path)")
     if name == "openai":
         return OpenAICompatible(model, base_url or "https://api.openai.com/v1",
-                                api_key_env or "OPENAI_API_KEY", timeout)
+                                api_key_env or "OPENAI_API_KEY", timeout, taxonomy=taxonomy)
     if name == "anthropic":
         return Anthropic(model, base_url or "https://api.anthropic.com",
-                         api_key_env or "ANTHROPIC_API_KEY", timeout)
-    return LlamaCpp(model)
+                         api_key_env or "ANTHROPIC_API_KEY", timeout, taxonomy=taxonomy)
+    return LlamaCpp(model, taxonomy=taxonomy)
 
 
-def build_prompt(evidence: dict[str, Any], taxonomy: list[Cause]) -> str:
-    """The diagnosis prompt: taxonomy, evidence without the ground truth, answer format."""
-    shown = {k: v for k, v in evidence.items() if k not in ("ground_truth", "figures", "config")}
-    classes = "\n".join(f"{c.id}. {c.name}: {c.description}" for c in taxonomy)
+def build_prompt(evidence: dict[str, Any], taxonomy: list[Cause],
+                 ranked: list[dict[str, Any]] | None = None) -> str:
+    """The diagnosis prompt: taxonomy, evidence without the ground truth or the simulator's
+    context, the classifier's ranking (when given) and the answer format."""
+    shown = {k: v for k, v in evidence.items()
+             if k not in ("ground_truth", "figures", "config", "context")}
+    classes = "\n".join(f"{c.key}: {c.name}: {c.description}" for c in taxonomy)
+    prior = ""
+    if ranked:
+        prior = ("A classifier trained on simulated faults ranks (probability where known):\n"
+                 + "\n".join(f"{k + 1}. {r['key']}"
+                              + (f" ({r['probability']:.2f})" if "probability" in r else "")
+                              + f": {r.get('reasoning', '')}" for k, r in enumerate(ranked))
+                 + "\nKeep its ranking unless the evidence clearly contradicts it.\n\n")
     return (
         "You diagnose why a learned robot policy's deployment monitor raised an alarm. The "
         "evidence comes from proprioception only: integrated-gradient saliency of the monitor's "
         "prediction error over the last seconds (which dimensions and body parts, onset), the "
         "gate that fired, and kinematic signatures (frozen: exact repeats; jump: step change over "
         "the usual step; amplitude_ratio and roughness_ratio: after / before onset).\n\n"
-        f"Root-cause classes:\n{classes}\n\nEvidence (JSON):\n{json.dumps(shown, indent=1)}\n\n"
-        "Answer with JSON only: {\"ranking\": [{\"id\": <class number>, \"reasoning\": "
+        f"Root-cause classes (key: name: description):\n{classes}\n\n"
+        f"Evidence (JSON):\n{json.dumps(shown, indent=1)}\n\n{prior}"
+        "Answer with JSON only: {\"ranking\": [{\"key\": \"<class key>\", \"reasoning\": "
         "\"<one sentence>\"}, ...]} with exactly 3 entries, most likely first."
     )
 
@@ -221,7 +257,7 @@ def _entry_id(e: Any, by_name: dict[str, int]) -> int | None:
     if isinstance(e, (int, float)) or (isinstance(e, str) and e.strip().isdigit()):
         return int(e)
     if isinstance(e, dict):
-        for k in ("id", "class", "category", "cause", "number", "class_id", "category_id"):
+        for k in ("key", "id", "class", "category", "cause", "number", "class_id", "category_id"):
             if k in e:
                 return _entry_id(e[k], by_name)
         if "name" in e:

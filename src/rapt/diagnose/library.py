@@ -1,0 +1,177 @@
+"""A labelled fault library: detected faulted episodes, their evidence features and fault labels.
+
+A library is a directory of splits. Each split is built from one or more episode files (e.g.
+``rapt sim collect --faults all`` with its own seeds) and a calibrated monitor::
+
+    LIBRARY/
+      <split>.split.json      its sources, detection counts, saliency settings, build time
+      <split>.features.npz    X (N, F) float32, feature_names, labels (taxonomy keys)
+      <split>.episodes.jsonl  per row: source file, episode index, fault, onset, detection step,
+                              the recorded fault parameters (for held-out variants; never features)
+
+Only episodes the monitor detects at or after the fault onset enter (the alarm a diagnosis would
+be asked to explain); the others are counted in ``library.json``. Labels come from the recorded
+fault category (:data:`rapt.diagnose.taxonomy.SIM_FAULT_TO_CAUSE`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rapt.channels import ChannelSchema
+from rapt.checkpoint import Checkpoint
+from rapt.data.episodes import Episodes
+from rapt.diagnose.features import evidence_features
+from rapt.diagnose.taxonomy import SIM_FAULT_TO_CAUSE
+from rapt.errors import DataError
+from rapt.explain.evidence import build_evidence, detect
+from rapt.explain.saliency import SaliencyConfig
+
+LIBRARY_SALIENCY = SaliencyConfig(n_steps=16)
+"""Saliency for library building: 16 integration steps instead of 50 (the relative completeness
+error stays below 1e-4 with captum's Gauss-Legendre rule on the G1 walks; the attribution ranks
+are unchanged), about a third of the cost per episode."""
+
+
+@dataclass
+class Split:
+    """The rows of one split."""
+
+    X: np.ndarray
+    feature_names: list[str]
+    labels: list[str]
+    rows: list[dict[str, Any]]
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def subset(self, keep: Sequence[bool] | np.ndarray) -> Split:
+        k = np.asarray(keep, bool)
+        return Split(self.X[k], self.feature_names, [lab for lab, m in zip(self.labels, k) if m],
+                     [r for r, m in zip(self.rows, k) if m])  # fmt: skip
+
+
+def episode_rows(
+    ckpt: Checkpoint,
+    episodes: Episodes,
+    channels: ChannelSchema | None = None,
+    cfg: SaliencyConfig | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[list[dict[str, float]], list[dict[str, Any]], dict[str, int]]:
+    """Features and row records of the detected faulted episodes of one file, plus counts."""
+    cfg = cfg or LIBRARY_SALIENCY
+    feats, rows = [], []
+    counts = {"faulted": 0, "detected_after_onset": 0, "alarm_before_onset": 0, "missed": 0}
+    for i in range(len(episodes)):
+        ep = episodes[i]
+        want = SIM_FAULT_TO_CAUSE.get(ep.fault)
+        if want is None:
+            continue
+        counts["faulted"] += 1
+        det = detect(ckpt, episodes, i)
+        if det["step"] is None:
+            counts["missed"] += 1
+            continue
+        if det["step"] < ep.onset:
+            counts["alarm_before_onset"] += 1
+            continue
+        counts["detected_after_onset"] += 1
+        ev = build_evidence(ckpt, episodes, i, cfg=cfg, keyframe=False, channels=channels,
+                            detection=det)  # fmt: skip
+        feats.append(evidence_features(ev))
+        meta = ep.meta or {}
+        rows.append({
+            "source": str(episodes.source), "index": i, "fault": ep.fault, "label": want,
+            "onset": int(ep.onset), "detection": int(det["step"]),
+            "task": meta.get("task"), "fault_params": meta.get("fault_params"),
+        })  # fmt: skip
+        if progress is not None:
+            progress(f"{episodes.source}[{i}] {ep.fault} -> detected at {det['step']}")
+    return feats, rows, counts
+
+
+def build_split(
+    library: str | os.PathLike,
+    split: str,
+    ckpt: Checkpoint,
+    sources: Sequence[str | os.PathLike],
+    channels: ChannelSchema | None = None,
+    cfg: SaliencyConfig | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Split:
+    """Build (or rebuild) ``split`` of ``library`` from episode files and write it."""
+    out = Path(library)
+    out.mkdir(parents=True, exist_ok=True)
+    feats, rows, counts, t0 = [], [], {}, time.time()
+    for src in sources:
+        f, r, c = episode_rows(ckpt, Episodes.load(src), channels, cfg, progress)
+        feats += f
+        rows += r
+        counts = {k: counts.get(k, 0) + v for k, v in c.items()}
+    names = list(feats[0]) if feats else []
+    X = np.array([[row.get(n, np.nan) for n in names] for row in feats], np.float32)
+    split_rows = Split(X.reshape(len(rows), len(names)), names, [r["label"] for r in rows], rows)
+    save_split(out, split, split_rows, {
+        "sources": [str(s) for s in sources], "counts": counts, "rows": len(rows),
+        "seconds": round(time.time() - t0, 1), "saliency": asdict(cfg or LIBRARY_SALIENCY),
+        "monitor_dims": len(ckpt.dim_names),
+    })  # fmt: skip
+    return split_rows
+
+
+def save_split(library: str | os.PathLike, name: str, split: Split,
+               info: dict[str, Any] | None = None) -> None:
+    """Write one split (features, row records, and ``info`` as ``<name>.split.json``)."""
+    out = Path(library)
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez(out / f"{name}.features.npz", X=split.X, feature_names=np.array(split.feature_names),
+             labels=np.array(split.labels))  # fmt: skip
+    with open(out / f"{name}.episodes.jsonl", "w") as fh:
+        for r in split.rows:
+            fh.write(json.dumps(r) + "\n")
+    (out / f"{name}.split.json").write_text(json.dumps(info or {"rows": len(split)}, indent=2))
+
+
+def library_info(library: str | os.PathLike) -> dict[str, Any]:
+    """Every split of a library directory with its sources and detection counts."""
+    return {p.name.split(".")[0]: json.loads(p.read_text())
+            for p in sorted(Path(library).glob("*.split.json"))}  # fmt: skip
+
+
+def concat(splits: Sequence[Split]) -> Split:
+    """One split from several (features aligned by name; a feature one part lacks is NaN)."""
+    names: list[str] = []
+    for s in splits:
+        names += [n for n in s.feature_names if n not in names]
+    X = np.concatenate([align(s, names) for s in splits]) if splits else np.zeros((0, 0), np.float32)
+    return Split(X, names, [lab for s in splits for lab in s.labels],
+                 [r for s in splits for r in s.rows])  # fmt: skip
+
+
+def load_split(library: str | os.PathLike, split: str) -> Split:
+    """Read one split of a library directory."""
+    p = Path(library) / f"{split}.features.npz"
+    if not p.exists():
+        known = sorted(f.name.split(".")[0] for f in Path(library).glob("*.features.npz"))
+        raise DataError(f"{p}: no split {split!r} in {library}; known: {', '.join(known) or 'none'}"
+                        " (build it with 'rapt diagnose library')")  # fmt: skip
+    with np.load(p, allow_pickle=False) as z:
+        X, names, labels = z["X"], [str(n) for n in z["feature_names"]], [str(s) for s in z["labels"]]
+    rows_file = Path(library) / f"{split}.episodes.jsonl"
+    rows = [json.loads(line) for line in rows_file.read_text().splitlines() if line.strip()]
+    return Split(X.astype(np.float32), names, labels, rows)
+
+
+def align(split: Split, names: Sequence[str]) -> np.ndarray:
+    """The split's features in the column order ``names`` (NaN for a feature it lacks)."""
+    idx = {n: j for j, n in enumerate(split.feature_names)}
+    cols = [split.X[:, idx[n]] if n in idx else np.full(len(split), np.nan, np.float32) for n in names]
+    return np.stack(cols, 1) if cols else np.zeros((len(split), 0), np.float32)
