@@ -36,6 +36,8 @@ from rapt.calibrate.stats import binomial_upper_bound
 from rapt.errors import ConfigError, DataError, NotFittedError
 
 GATES = ("local", "global", "range", "cusum")
+_STREAM_BATCH = 256
+"""Episodes streamed together by :meth:`Calibration.stream`."""
 MODES = ("per_hour", "envelope", "target_far")
 
 
@@ -195,6 +197,9 @@ class Calibration:
         """
         if not traces:
             return []
+        if len(traces) > _STREAM_BATCH:  # bounded memory: (batch, T, D) float64 at a time
+            return [r for i in range(0, len(traces), _STREAM_BATCH)
+                    for r in self.stream(traces[i : i + _STREAM_BATCH], latch)]  # fmt: skip
         p = self.rule()
         if not latch and p.latch:
             from dataclasses import replace

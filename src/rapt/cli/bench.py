@@ -126,3 +126,30 @@ def ablate(
     res = run_ablation(cfg, out, backend=backend, workers=workers, address=address, log=console.print)
     console.print((out / "ablation.md").read_text())
     console.print(f"done in {res['wall_s']:.0f} s: {out / 'ablation.json'}, {out / 'ablation.md'}")
+
+
+@bench_app.command("false-alarms")
+@friendly
+def false_alarms(
+    out: Path = typer.Option(Path("runs/false-alarms"), "--out", "-o",
+                             help="Output directory (data cached in OUT/data)."),
+    task: str = typer.Option("velocity", help="G1 task: velocity or dance."),
+    split: str = typer.Option("dev", help="dev: the sets design decisions are made on; test: the "
+                              "held-out sets (10 h of nominal walking), scored once at the end."),
+    preset: str = typer.Option("cpu", help="RAPT network size."),
+    target_per_hour: float = typer.Option(0.1, help="False alarms per hour to calibrate for."),
+    workers: int = typer.Option(2, help="Simulation worker processes."),
+    test_nominal: int = typer.Option(1800, help="Nominal test episodes of 20 s (1,800: 10 h)."),
+) -> None:
+    """False alarms per hour on long nominal runs and the faults caught, per gate configuration,
+    in simulation and on the shifted domain (Protocol B) after deployment adaptation."""
+    from rapt.bench.false_alarms import StudyConfig, run_study
+
+    if split not in ("dev", "test"):
+        from rapt.errors import ConfigError
+
+        raise ConfigError(f"--split {split!r}; choose dev or test")
+    cfg = StudyConfig(task=task, preset=preset, target_per_hour=target_per_hour, workers=workers,
+                      test_nominal=test_nominal)  # fmt: skip
+    result = run_study(out, cfg, split, log=console.print)
+    console.print(f"written {out / f'results_{split}.md'} in {result['seconds']:.0f} s")

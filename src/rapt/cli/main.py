@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from rapt.cli._common import console, dump_json, friendly, metrics_table
+from rapt.cli._common import calibration_lines, console, dump_json, friendly, metrics_table
 
 app = typer.Typer(
     help="rapt-monitor: calibrated out-of-distribution monitoring for learned robot policies.",
@@ -44,31 +44,9 @@ def _gate_config(mode: Mode, target_far: float, k_local: float, k_global: float,
 
 
 def print_calibration(rep: dict, where: object) -> None:
-    """The calibration's headline: data used, the promised rate and what held-out data showed."""
-    console.print(f"calibrated on {rep['n_episodes']} episodes ({rep['seconds']:.0f} s, "
-                  f"{rep['n_steps']} scored steps) -> {where}")
-    if rep.get("mode") == "per_hour" or "adaptation" in rep:
-        if "adaptation" in rep:
-            a = rep["adaptation"]
-            console.print(f"adapted on {a['minutes']:.1f} min of deployment data: {a['inflated_dims']}"
-                          f" dimension(s) inflated, largest x{a['max_inflation']:.2f}")
-        line = f"target {rep['target_per_hour']:g} false alarms per hour"
-        if "achieved_per_hour" in rep:
-            line += (f"; held-out nominal: {rep['holdout_alarm_events']} alarm event(s) in "
-                     f"{rep['holdout_hours']:.2f} h = {rep['achieved_per_hour']:.2f}/h, "
-                     f"{rep['per_hour_confidence']:.0%} upper bound {rep['per_hour_upper_bound']:.2f}/h")
-        console.print(line)
-        console.print(f"showing {rep['target_per_hour']:g}/h at {rep.get('per_hour_confidence', 0.95):.0%}"
-                      f" confidence needs about {rep['hours_needed']:.0f} h of held-out nominal "
-                      "operation without an alarm")
-        for note in rep.get("notes", []):
-            console.print(f"[yellow]note:[/] {note}")
-    if "achieved_far" in rep:
-        console.print(f"episode false-alarm rate {rep['achieved_far']:.4f} on {rep['far_episodes']} "
-                      f"held-out episodes; {rep['far_confidence']:.0%} upper bound "
-                      f"{rep['far_upper_bound']:.4f}")
-    if "warning" in rep:
-        console.print(f"[yellow]warning:[/] {rep['warning']}")
+    """Print the calibration's headline lines, naming where it was written."""
+    for i, line in enumerate(calibration_lines(rep)):
+        console.print(f"{line} -> {where}" if i == 0 else line)
 
 
 @app.command()
@@ -96,14 +74,13 @@ def train(
     calibrate: bool = typer.Option(True, help="Calibrate on the held-out calibration split."),
 ) -> None:
     """Train a monitor on nominal episodes; splits train / validation / calibration by episode."""
-    from rapt.monitor.calibrate import calibrate_checkpoint
+    from rapt.cli.robot import episodes_for_training
     from rapt.data import split_episodes
     from rapt.model import parameter_count
     from rapt.model import preset as make_preset
+    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.train.config import TrainConfig
     from rapt.train.trainer import train_model
-
-    from rapt.cli.robot import episodes_for_training
 
     eps, schema = episodes_for_training(data, mapping, chunk_s, start, end)
     cfg = TrainConfig(max_updates=max_updates, batch_size=batch_size, window=window, lr=lr, seed=seed,
@@ -306,11 +283,13 @@ def demo(
     out: Path = typer.Option(Path("runs/demo"), help="Where to write data and the checkpoint."),
     synthetic: bool = typer.Option(False, help="Use the synthetic system instead of the G1 simulator."),
     quick: bool = typer.Option(False, help="A smaller run (for smoke tests)."),
+    target_per_hour: float = typer.Option(0.1, help="False alarms per hour of nominal operation "
+                                          "to calibrate for."),
 ) -> None:
     """The main job: collect nominal data, train, calibrate, run faulted episodes, print results."""
     from rapt.demo import run_demo
 
-    run_demo(out, synthetic=synthetic, quick=quick)
+    run_demo(out, synthetic=synthetic, quick=quick, target_per_hour=target_per_hour)
 
 
 try:  # the simulator commands need the sim extra; the rest of the CLI works without it

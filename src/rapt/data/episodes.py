@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from rapt.channels import ChannelSchema
 from rapt.errors import DataError
 
 NOMINAL = "none"
@@ -62,6 +63,8 @@ class Episodes:
     meta: list[dict[str, Any]] | None = None
     source: str = "<memory>"
     """Where the set came from, quoted in error messages."""
+    channels: ChannelSchema | None = None
+    """What each observation channel is (roles, joints, declared envelope), when declared."""
 
     def __post_init__(self) -> None:
         n = len(self.obs)
@@ -231,6 +234,7 @@ class Episodes:
             extras={k: pick(v) for k, v in self.extras.items()},
             meta=pick(self.meta),
             source=self.source,
+            channels=self.channels,
         )
 
     def nominal(self) -> Episodes:
@@ -269,6 +273,7 @@ class Episodes:
             extras={k: [x for s in sets for x in s.extras[k]] for k in sorted(keys)},
             meta=[m for s in sets for m in s.meta],
             source=first.source,
+            channels=first.channels,
         )
 
     # ------------------------------------------------------------------ files

@@ -9,22 +9,82 @@ import numpy as np
 from rapt.calibrate.gates import Calibration
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
-from rapt.errors import NotFittedError
 from rapt.evaluate.metrics import auroc, confusion, detection_delay, safety_score
 from rapt.monitor.scorer import Scorer
 
 
+def episode_streams(ckpt: Checkpoint, episodes: Episodes) -> list[dict[str, np.ndarray]]:
+    """Per-step risk and per-gate risks of each episode, as the streaming monitor computes them."""
+    cal = ckpt.require_calibration()
+    return cal.stream(Scorer(ckpt).score_episodes(episodes))
+
+
 def episode_risks(ckpt: Checkpoint, episodes: Episodes) -> list[np.ndarray]:
     """Risk per step (T_i,) for each episode, as the streaming monitor computes it."""
-    if ckpt.calibration is None:
-        raise NotFittedError("checkpoint is not calibrated; run 'rapt calibrate' first")
-    cal = Calibration.from_dict(ckpt.calibration)
-    return [cal.episode_risk(*trace) for trace in Scorer(ckpt).score_episodes(episodes)]
+    return [r["risk"] for r in episode_streams(ckpt, episodes)]
+
+
+def deployment_metrics(
+    streams: list[dict[str, np.ndarray]], episodes: Episodes, cal: Calibration
+) -> dict[str, Any]:
+    """What a robot team lives by: false alarms per hour of nominal operation (alarm events,
+    alarms closer than ``event_gap_s`` merged; exact Poisson bound) and the faults caught after
+    their onset, over all faulted episodes and over those the robot survived."""
+    from rapt.calibrate.per_hour import count_events, event_starts
+    from rapt.calibrate.tail import poisson_upper
+
+    dt, labels = episodes.dt, episodes.labels
+    gap = max(1, int(round(cal.config.event_gap_s / dt)))
+    nom = [i for i in range(len(episodes)) if labels[i] == 0]
+    hours = sum(len(streams[i]["risk"]) for i in nom) * dt / 3600.0
+    events = sum(count_events(streams[i]["risk"] > 1.0, gap) for i in nom)
+    by_gate: dict[str, int] = {}
+    for i in nom:
+        r = streams[i]
+        for t in event_starts(r["risk"] > 1.0, gap):
+            g = max(("local", "global", "range", "cusum"), key=lambda k: r[k][t])
+            by_gate[g] = by_gate.get(g, 0) + 1
+    fau = [i for i in range(len(episodes)) if labels[i] == 1]
+    onset = lambda i: max(int(episodes.onsets[i]), 0)  # noqa: E731
+    caught = {i: bool((streams[i]["risk"][onset(i):] > 1.0).any()) for i in fau}
+    early = sum(bool((streams[i]["risk"][: onset(i)] > 1.0).any()) for i in fau)
+    survived = [i for i in fau if not episodes.meta[i].get("fell", False)]
+    first_gate: dict[str, int] = {}
+    for i in fau:
+        r = streams[i]
+        hit = np.flatnonzero(r["risk"][onset(i):] > 1.0)
+        if hit.size:
+            t = onset(i) + int(hit[0])
+            g = max(("local", "global", "range", "cusum"), key=lambda k: r[k][t])
+            first_gate[g] = first_gate.get(g, 0) + 1
+    per_fault: dict[str, dict[str, float]] = {}
+    for f in sorted({episodes.faults[i] for i in fau}):
+        idx = [i for i in fau if episodes.faults[i] == f]
+        per_fault[f] = {"episodes": len(idx), "caught": float(np.mean([caught[i] for i in idx]))}
+    conf = cal.config.confidence
+    return {
+        "nominal_hours": hours,
+        "false_alarm_events": int(events),
+        "false_alarms_per_hour": events / hours if hours > 0 else float("nan"),
+        "false_alarms_per_hour_upper": poisson_upper(events, hours, conf) if hours > 0 else None,
+        "nominal_episodes_alarmed": int(sum(bool((streams[i]["risk"] > 1).any()) for i in nom)),
+        "false_alarms_by_gate": by_gate,
+        "faulted": len(fau),
+        "caught_after_onset": float(np.mean(list(caught.values()))) if fau else float("nan"),
+        "survived": len(survived),
+        "caught_survived": float(np.mean([caught[i] for i in survived])) if survived else float("nan"),
+        "alarmed_before_onset": int(early),
+        "first_gate_on_faults": first_gate,
+        "per_fault_caught": per_fault,
+    }
 
 
 def evaluate(ckpt: Checkpoint, episodes: Episodes, fpr: float = 0.005) -> dict[str, Any]:
-    """Step and episode AUROC, Safety Score, detection delay, confusion at the calibrated point."""
-    risks = episode_risks(ckpt, episodes)
+    """Step and episode AUROC, Safety Score, detection delay, confusion at the calibrated point,
+    and the deployment figures of :func:`deployment_metrics`."""
+    cal = ckpt.require_calibration()
+    streams = cal.stream(Scorer(ckpt).score_episodes(episodes))
+    risks = [r["risk"] for r in streams]
     peak = np.array([r.max() for r in risks])
     labels = episodes.labels
     steps = np.concatenate(risks)
@@ -44,4 +104,5 @@ def evaluate(ckpt: Checkpoint, episodes: Episodes, fpr: float = 0.005) -> dict[s
         "operating_point": confusion(labels, peak > 1.0),
         "detection_delay": detection_delay(alarms, labels, episodes.onsets, episodes.dt),
         "per_fault": per_fault,
+        "deployment": deployment_metrics(streams, episodes, cal),
     }

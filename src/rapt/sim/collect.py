@@ -108,6 +108,7 @@ def to_episodes(records: list[EpisodeRecord], task: str):
     fault ``none``; ``meta["fault_not_reached"]`` keeps the planned fault.
     """
     from rapt.data import Episodes
+    from rapt.sim.sensors import channel_schema
 
     for r in records:
         if r.fault != "none" and not _fault_reached(r):
@@ -131,6 +132,7 @@ def to_episodes(records: list[EpisodeRecord], task: str):
         },
         meta=[r.meta for r in records],
         source=f"rapt sim collect ({task})",
+        channels=channel_schema(task),
     )
 
 

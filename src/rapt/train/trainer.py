@@ -162,4 +162,5 @@ def train_model(
         history=info["history"],
         train_config={**cfg.to_dict(), "device_used": str(device), "stopped_early": info["bad_evals"] >= cfg.patience,
                       "updates": info["update"], "best_val_nll": info["best_val"]},
+        channels=train.channels,
     )

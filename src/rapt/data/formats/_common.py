@@ -26,7 +26,17 @@ def header(episodes: Episodes) -> dict[str, Any]:
         "meta": episodes.meta,
         "has_step_labels": episodes.step_labels is not None,
         "extras": {k: [list(v[0].shape[1:]), str(v[0].dtype)] for k, v in episodes.extras.items()},
+        "channels": None if episodes.channels is None else episodes.channels.to_dict(),
     }
+
+
+def channels_from(hdr: dict[str, Any], where: str):
+    """The declared channel schema in a file header, or None."""
+    if not hdr.get("channels"):
+        return None
+    from rapt.channels import ChannelSchema
+
+    return ChannelSchema.from_dict(hdr["channels"], where=f"{where}: header channels")
 
 
 def dumps(obj: Any) -> str:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from rapt.data.episodes import Episodes
+from rapt.data.formats._common import channels_from
 from rapt.errors import DataError
 
 Columns = dict[str, np.ndarray]
@@ -104,5 +105,6 @@ def episodes_from_tables(tables: list[Columns], hdr: dict, sources: list[str], s
         step_labels=list(lab) if lab[0] is not None else None,
         extras=extras_from_columns(tables, hdr.get("extras", {})),
         meta=hdr.get("meta"),
+        channels=channels_from(hdr, str(source)),
         source=source,
     )

@@ -8,7 +8,7 @@ from pathlib import Path
 from rapt._atomic import atomic_path
 from rapt._deps import require
 from rapt.data.episodes import Episodes
-from rapt.data.formats._common import dumps, header
+from rapt.data.formats._common import channels_from, dumps, header
 from rapt.errors import DataError
 
 
@@ -55,4 +55,5 @@ def read_hdf5(path: Path) -> Episodes:
             extras={k: [e["extras"][k][()] for e in eps] for k in hdr["extras"]},
             meta=hdr["meta"],
             source=str(path),
+            channels=channels_from(hdr, str(path)),
         )

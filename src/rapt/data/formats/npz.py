@@ -16,7 +16,7 @@ import numpy as np
 
 from rapt._atomic import atomic_path
 from rapt.data.episodes import Episodes
-from rapt.data.formats._common import dumps, header
+from rapt.data.formats._common import channels_from, dumps, header
 from rapt.errors import DataError
 
 _SEQ = re.compile(r"^seq_(\d+)$")
@@ -89,5 +89,6 @@ def read_npz(path: Path) -> Episodes:
             step_labels=[z[key("lab", n)] for n in numbers] if has_lab else None,
             extras=extras,
             meta=hdr.get("meta"),
+            channels=channels_from(hdr, str(path)),
             source=str(path),
         )

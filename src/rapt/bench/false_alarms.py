@@ -1,0 +1,265 @@
+"""``rapt bench false-alarms``: false alarms per hour on long nominal runs, and the faults caught.
+
+Episode-level scores say how well a detector ranks; a robot team lives by the operating point:
+how often the monitor raises a false alarm per hour of nominal operation, and which faults it
+still catches there. This study measures exactly that, on G1 sets never used for training or
+calibration, for each gate configuration:
+
+* ``envelope``: the paper's max + k sigma rule (observed ranges);
+* ``tail``: per-hour tail models, single-step gates only;
+* ``tail+cusum``: per-hour tail models and the CUSUM evidence gate (the default);
+
+each with the range gate on the declared channel envelope (joint limits, command ranges) or on
+observed ranges. Protocol B deploys the same monitor on the shifted domain
+(:func:`rapt.sim.randomize.shifted_domain`) after 3 and 10 minutes of deployment adaptation.
+
+Every set has its own base seed; the ``dev`` sets are the ones design decisions were made on,
+the ``test`` sets are scored once at the end. ``results.json`` and ``results.md`` are written to
+the output directory.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rapt.calibrate.gates import GateConfig
+from rapt.data import Episodes
+
+TASK_SEEDS = {"velocity": 51_000, "dance": 53_000}
+"""Base seeds of the development sets; the held-out test sets use base + 8,000."""
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """Sizes of the study (episodes of ``seconds``)."""
+
+    task: str = "velocity"
+    policy: str = "ppo"
+    seconds: float = 20.0
+    train: int = 160
+    calib: int = 300
+    dev_nominal: int = 100
+    dev_faulted: int = 150
+    test_nominal: int = 1800
+    """1,800 walks of 20 s: 10 hours of nominal operation."""
+    test_faulted: int = 400
+    shifted_deploy: int = 30
+    """Deployment calibration runs of the shifted domain (30 x 20 s = 10 minutes)."""
+    shifted_nominal: int = 180
+    shifted_faulted: int = 150
+    preset: str = "cpu"
+    max_updates: int = 2000
+    target_per_hour: float = 0.1
+    workers: int = 2
+
+
+def plans(cfg: StudyConfig, split: str) -> dict[str, dict[str, Any]]:
+    """The sets of ``split`` (``dev`` or ``test``): name -> collect() keyword arguments."""
+    base = TASK_SEEDS[cfg.task] + (0 if split == "dev" else 8_000)
+    common = {"task": cfg.task, "policy": cfg.policy, "seconds": cfg.seconds}
+    out = {
+        "shifted_deploy": dict(episodes=cfg.shifted_deploy, faults="none", seed=base + 11,
+                               shifted=True),
+        "shifted_nominal": dict(episodes=cfg.shifted_nominal if split == "test" else 60,
+                                faults="none", seed=base + 12, shifted=True),
+        "shifted_faulted": dict(episodes=cfg.shifted_faulted if split == "test" else 75,
+                                faults="all", seed=base + 13, shifted=True),
+    }  # fmt: skip
+    if split == "dev":
+        out.update(
+            train=dict(episodes=cfg.train, faults="none", seed=base + 1),
+            calib=dict(episodes=cfg.calib, faults="none", seed=base + 2),
+            nominal=dict(episodes=cfg.dev_nominal, faults="none", seed=base + 3),
+            faulted=dict(episodes=cfg.dev_faulted, faults="all", seed=base + 4),
+        )
+    else:
+        out.update(
+            nominal=dict(episodes=cfg.test_nominal, faults="none", seed=base + 1),
+            faulted=dict(episodes=cfg.test_faulted, faults="all", seed=base + 2),
+        )
+    return {k: {**common, **v} for k, v in out.items()}
+
+
+def load_set(name: str, plan: dict[str, Any], cache: Path, workers: int, log=print) -> Episodes:
+    """A set from ``cache``, collected first when missing."""
+    shifted = plan.get("shifted", False)
+    fname = (f"{plan['task']}_{plan['policy']}_{'shifted' if shifted else 'sim'}_{name}_"
+             f"s{plan['seed']}_{plan['episodes']}x{plan['seconds']:g}s.npz")  # fmt: skip
+    path = cache / fname
+    if path.exists():
+        return Episodes.load(path)
+    from rapt.sim.collect import collect
+    from rapt.sim.randomize import shifted_domain
+
+    log(f"collecting {plan['episodes']} x {plan['seconds']:g} s {name}")
+    kw = {k: v for k, v in plan.items() if k != "shifted"}
+    eps = collect(**kw, workers=workers, progress=False,
+                  randomization=shifted_domain(plan["task"]) if shifted else None)  # fmt: skip
+    cache.mkdir(parents=True, exist_ok=True)
+    eps.save(path)
+    return eps
+
+
+VARIANTS: dict[str, tuple[GateConfig, bool]] = {
+    "envelope, observed range": (GateConfig(mode="envelope"), False),
+    "envelope, declared envelope": (GateConfig(mode="envelope"), True),
+    "tail, observed range": (GateConfig(use_cusum=False), False),
+    "tail, declared envelope": (GateConfig(use_cusum=False), True),
+    "tail+cusum, observed range": (GateConfig(), False),
+    "tail+cusum, declared envelope": (GateConfig(), True),
+}
+"""Gate ablation: (config, range gate on the declared envelope)."""
+DEFAULT_VARIANT = "tail+cusum, declared envelope"
+
+
+def run_variant(ckpt, calib: Episodes, traces: dict[str, tuple[Episodes, list]], cfg: GateConfig,
+                declared: bool, target: float) -> dict[str, Any]:  # fmt: skip
+    """Calibrate one gate configuration and measure it on every pre-scored set."""
+    from rapt.evaluate.report import deployment_metrics
+    from rapt.monitor.calibrate import calibrate_checkpoint
+
+    if cfg.mode == "per_hour":
+        cfg = replace(cfg, target_per_hour=target)
+    ck, cal = calibrate_checkpoint(ckpt, calib, cfg, declared_envelope=declared)
+    out: dict[str, Any] = {"calibration": _calibration_summary(cal.report)}
+    for name, (eps, tr) in traces.items():
+        out[name] = deployment_metrics(cal.stream(tr), eps, cal)
+    return out
+
+
+def _calibration_summary(rep: dict[str, Any]) -> dict[str, Any]:
+    keys = ("mode", "n_episodes", "calibration_hours", "holdout_hours", "holdout_alarm_events",
+            "achieved_per_hour", "per_hour_upper_bound", "single_step_scale", "cusum_h",
+            "tail_validation", "notes", "adaptation")  # fmt: skip
+    out = {k: rep[k] for k in keys if k in rep}
+    if "adaptation" in out:
+        a = out["adaptation"]
+        out["adaptation"] = {k: a[k] for k in ("minutes", "inflated_dims", "max_inflation")}
+    return out
+
+
+def protocol_b(ckpt, sets: dict[str, Episodes], traces_of, minutes: tuple[float, ...] = (3.0, 10.0)):
+    """The default variant deployed on the shifted domain: with the simulation calibration, and
+    after adapting it on the first ``minutes`` of deployment runs."""
+    from rapt.evaluate.report import deployment_metrics
+    from rapt.monitor.calibrate import adapt_checkpoint
+
+    shifted = {k: (sets[k], traces_of(k)) for k in ("shifted_nominal", "shifted_faulted")}
+    base = ckpt.require_calibration()
+    rows = {"no adaptation": {k: deployment_metrics(base.stream(tr), e, base)
+                              for k, (e, tr) in shifted.items()}}  # fmt: skip
+    deploy = sets["shifted_deploy"]
+    per_run = deploy.obs[0].shape[0] * deploy.dt / 60.0
+    for m in minutes:
+        n = max(1, int(round(m / per_run)))
+        ck, cal = adapt_checkpoint(ckpt, deploy.select(range(min(n, len(deploy)))))
+        row = {k: deployment_metrics(cal.stream(tr), e, cal) for k, (e, tr) in shifted.items()}
+        row["adaptation"] = _calibration_summary(cal.report).get("adaptation")
+        rows[f"adapted on {m:g} min"] = row
+    return rows
+
+
+def run_study(out: Path, cfg: StudyConfig, split: str = "dev", log=print) -> dict[str, Any]:
+    """Collect (or reuse), train (once, on the dev split's training set), and measure."""
+    from rapt.checkpoint import Checkpoint
+    from rapt.monitor.calibrate import calibrate_checkpoint
+    from rapt.monitor.scorer import Scorer
+
+    out.mkdir(parents=True, exist_ok=True)
+    cache = out / "data"
+    t0 = time.time()
+    dev = plans(cfg, "dev")
+    sets = {k: load_set(k, p, cache, cfg.workers, log) for k, p in plans(cfg, split).items()}
+    calib = load_set("calib", dev["calib"], cache, cfg.workers, log)
+    ck_dir = out / f"checkpoint_{cfg.preset}"
+    if ck_dir.exists():
+        ckpt = Checkpoint.load(ck_dir)
+    else:
+        ckpt = _train(load_set("train", dev["train"], cache, cfg.workers, log), cfg)
+        ckpt.save(ck_dir)
+    scorer = Scorer(ckpt)
+    cache_tr: dict[str, list] = {}
+
+    def traces_of(name: str) -> list:
+        if name not in cache_tr:
+            cache_tr[name] = scorer.score_episodes(sets[name])
+        return cache_tr[name]
+
+    log(f"scoring {split} sets")
+    scored = {k: (sets[k], traces_of(k)) for k in ("nominal", "faulted")}
+    result: dict[str, Any] = {"split": split, "config": cfg.__dict__, "variants": {}}
+    for name, (gc, declared) in VARIANTS.items():
+        log(f"variant {name}")
+        result["variants"][name] = run_variant(ckpt, calib, scored, gc, declared, cfg.target_per_hour)
+    gc, declared = VARIANTS[DEFAULT_VARIANT]
+    ckpt_default, _ = calibrate_checkpoint(ckpt, calib, replace(gc, target_per_hour=cfg.target_per_hour),
+                                           declared_envelope=declared)  # fmt: skip
+    log("protocol B")
+    result["protocol_b"] = protocol_b(ckpt_default, sets, traces_of)
+    result["seconds"] = time.time() - t0
+    (out / f"results_{split}.json").write_text(json.dumps(result, indent=2, default=_jsonable))
+    (out / f"results_{split}.md").write_text(render(result))
+    return result
+
+
+def _train(train: Episodes, cfg: StudyConfig):
+    from rapt.model import preset
+    from rapt.train.config import TrainConfig
+    from rapt.train.trainer import train_model
+
+    perm = np.random.default_rng(0).permutation(len(train))
+    n_val = max(1, int(round(0.15 * len(train))))
+    model = preset(cfg.preset, train.obs_dim, train.action_dim, objective="forward_dynamics")
+    return train_model(train.select(perm[n_val:]), train.select(perm[:n_val]), model,
+                       TrainConfig(max_updates=cfg.max_updates, threads=1), progress=False)  # fmt: skip
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
+
+
+def _f(x: Any, nd: int = 2) -> str:
+    return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{nd}f}"
+
+
+def render(result: dict[str, Any]) -> str:
+    """The study's tables in Markdown."""
+    lines = [f"## False alarms per hour ({result['split']} sets, task {result['config']['task']})", "",
+             "| gates | nominal h | false alarms | per h (95 % bound) | held-out bound at calibration "
+             "| caught, all faulted | caught, survived | obs. scaling caught |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for name, v in result["variants"].items():
+        n, f, c = v["nominal"], v["faulted"], v["calibration"]
+        scaling = f["per_fault_caught"].get("obs_scaling", {}).get("caught")
+        lines.append(
+            f"| {name} | {n['nominal_hours']:.1f} | {n['false_alarm_events']} | "
+            f"{_f(n['false_alarms_per_hour'])} ({_f(n['false_alarms_per_hour_upper'])}) | "
+            f"{_f(c.get('per_hour_upper_bound'))} | {_f(f['caught_after_onset'], 3)} | "
+            f"{_f(f['caught_survived'], 3)} | {_f(scaling, 2)} |"
+        )
+    lines += ["", "Per fault category (default gates: caught after the onset):", "",
+              "| fault | episodes | caught |", "|---|---:|---:|"]  # fmt: skip
+    for k, r in result["variants"][DEFAULT_VARIANT]["faulted"]["per_fault_caught"].items():
+        lines.append(f"| {k} | {r['episodes']} | {r['caught']:.2f} |")
+    lines += ["", "### Protocol B: the shifted domain", "",
+              "| calibration | nominal h | false alarms | per h (95 % bound) | caught, all faulted "
+              "| caught, survived |", "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for name, row in result["protocol_b"].items():
+        n, f = row["shifted_nominal"], row["shifted_faulted"]
+        lines.append(f"| {name} | {n['nominal_hours']:.1f} | {n['false_alarm_events']} | "
+                     f"{_f(n['false_alarms_per_hour'])} ({_f(n['false_alarms_per_hour_upper'])}) | "
+                     f"{_f(f['caught_after_onset'], 3)} | {_f(f['caught_survived'], 3)} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["StudyConfig", "plans", "render", "run_study"]
