@@ -86,3 +86,32 @@ def test_stand_and_stop_need_no_prediction(walker):
 
     guard = MonitorInTheLoop(_AlarmAt(), walker, response="stop")
     assert len(walker.run(3, 1.0, on_step=guard).obs) == 10
+
+
+@pytest.mark.parametrize(("fault", "cause"), [("obs_swap", "sensor"), ("imu_frame", "sensor")])
+def test_physical_checks_at_detection_name_a_sensor_cause(walker, fault, cause):
+    """From the raw log up to 0.5 s after an alarm 0.1 s after the onset, the physical checks
+    point to a sensor fault for swapped joint readings and a rotated IMU (the table substitutes)."""
+    from rapt.integrations.accommodation import cause_at_detection
+    from rapt.monitor.substitute import ResponsePolicy
+    from rapt.sim.sensors import action_names, channel_schema
+
+    rec = walker.run(21, 6.0, fault=fault, onset=200, severity=1.0)
+    got, why = cause_at_detection(rec.obs[:230], rec.actions[:230],
+                                  channel_schema("velocity", walker.g1), action_names(), 0.02,
+                                  205, ResponsePolicy())  # fmt: skip
+    assert got == cause, why
+    assert ResponsePolicy().response(got) == "substitute"
+
+
+def test_physical_checks_do_not_blame_a_sensor_on_a_nominal_walk(walker):
+    """On a nominal log the same checks find no sensor evidence."""
+    from rapt.integrations.accommodation import cause_at_detection
+    from rapt.monitor.substitute import ResponsePolicy
+    from rapt.sim.sensors import action_names, channel_schema
+
+    rec = walker.run(22, 6.0)
+    got, why = cause_at_detection(rec.obs[:230], rec.actions[:230],
+                                  channel_schema("velocity", walker.g1), action_names(), 0.02,
+                                  205, ResponsePolicy())  # fmt: skip
+    assert got != "sensor", why

@@ -5,7 +5,7 @@ response (:class:`~rapt.monitor.substitute.ResponsePolicy`); the cause itself co
 diagnosis' physical consistency checks (:mod:`rapt.explain`), which sit above the deploy runtime.
 This module joins the two for a control loop::
 
-    cause, why = cause_at_detection(log_obs, log_act, schema, action_names, dt, t, policy)
+    cause, why = cause_at_detection(log_obs, log_act, schema, action_names, dt, alarm, policy)
     response = policy.response(cause)
 """
 
@@ -18,9 +18,11 @@ import numpy as np
 from rapt.channels import ChannelSchema
 from rapt.monitor.substitute import ResponsePolicy
 
-REFERENCE_S = 3.2
-"""Log needed before a detection: the checks compare against a 1.5 s reference window that ends
-0.2 s before the assumed onset, 1 s before the detection."""
+REFERENCE_S = 2.5
+"""Log needed before an alarm: the checks compare against a reference window of at least 1.5 s
+that starts 0.5 s into the log and ends 0.2 s before the assumed onset."""
+ONSET_BEFORE_S = 0.2
+"""The fault is assumed to have begun this long before the alarm."""
 
 
 def physical_checks(obs: np.ndarray, schema: ChannelSchema, actions: np.ndarray | None,
@@ -37,16 +39,17 @@ def physical_checks(obs: np.ndarray, schema: ChannelSchema, actions: np.ndarray 
 
 
 def cause_at_detection(obs: np.ndarray, actions: np.ndarray | None, schema: ChannelSchema,
-                       action_names: list[str] | None, dt: float, detection: int,
+                       action_names: list[str] | None, dt: float, alarm: int,
                        policy: ResponsePolicy, frozen: bool = False) -> tuple[str, list[str]]:  # fmt: skip
-    """The cause of an alarm at step ``detection`` from the log up to it.
+    """The cause of an alarm raised at step ``alarm``, from the log up to now.
 
-    obs: (T, D) raw readings, physical units, columns as ``schema``; actions: (T, A). The onset is
-    taken 1 s before the detection; with under :data:`REFERENCE_S` of log the checks cannot run
-    and only ``frozen`` (a staleness flag) counts as evidence.
+    obs: (T, D) raw readings, physical units, columns as ``schema``; actions: (T, A). The checks
+    leave out the log's last 0.3 s (where a fall or a stop shows), so call this about 0.5 s after
+    the alarm. With under :data:`REFERENCE_S` of log before the alarm the checks cannot run and
+    only ``frozen`` (a staleness flag) counts as evidence.
     """
     checks = None
-    if detection * dt >= REFERENCE_S:
-        checks = physical_checks(obs, schema, actions, action_names, dt, detection,
-                                 max(0, detection - int(round(1.0 / dt))))  # fmt: skip
+    onset = max(0, alarm - int(round(ONSET_BEFORE_S / dt)))
+    if alarm * dt >= REFERENCE_S:
+        checks = physical_checks(obs, schema, actions, action_names, dt, alarm, onset)
     return policy.cause(checks, frozen)

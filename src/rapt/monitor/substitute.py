@@ -316,7 +316,8 @@ class ResponsePolicy:
     default: str = "stand"
     """Response for ``unknown`` and for causes the table does not list."""
     jump: float = 4.0
-    """A position/velocity or IMU jump this many times the reference's largest is sensor evidence."""
+    """A position/velocity or IMU jump (or a left/right pair jumping by opposite amounts) this
+    many times the reference's largest is sensor evidence."""
     tracking_ratio: float = 3.0
     """A joint tracking its action target this many times worse than before is actuator evidence."""
     gyro_offset: float = 0.1
@@ -349,7 +350,7 @@ class ResponsePolicy:
         if checks.get("frozen"):
             why.append(f"frozen readings: {checks['frozen'][0]['name']}")
         pv = checks.get("position_velocity") or {}
-        if pv.get("swap"):
+        if (pv.get("swap") or {}).get("size", 0.0) >= self.jump:
             why.append(f"position/velocity jump by opposite amounts on {pv['swap']['pair']}")
         for row in pv.get("coordinates", []):
             if (row.get("jump") or 0) >= self.jump and (row.get("isolation") or 0) >= 2.0:

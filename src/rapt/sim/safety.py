@@ -13,9 +13,10 @@ Responses:
   (:mod:`rapt.monitor.substitute`). When a substitution passes its bound, too many channels are
   flagged, or an alarm names no sensor channel within ``name_within_s``, it escalates to
   ``fallback`` (default ``stand``; an ongoing substitution continues under it).
-* ``auto``: the response by cause: at the first alarm the physical consistency checks of the log
-  so far pick a cause, and the :class:`~rapt.monitor.substitute.ResponsePolicy` table its
-  response (sensor -> ``substitute``, actuator/contact/latency -> ``stand`` by default).
+* ``auto``: the response by cause: 0.5 s after the first alarm (substituting meanwhile) the
+  physical consistency checks of the log so far pick a cause, and the
+  :class:`~rapt.monitor.substitute.ResponsePolicy` table its response (sensor -> ``substitute``,
+  actuator/contact/latency -> ``stand`` by default); a frozen channel is a sensor cause at once.
 * ``stand`` (velocity task): keep the policy in control but command zero velocity, so it stops
   walking and balances in place.
 * ``hold``: stop following the policy and hold the default pose, with the PD damping raised
@@ -40,6 +41,8 @@ from rapt.sim.scene import CONTROL_DT
 from rapt.sim.sensors import action_names
 
 RESPONSES = ("substitute", "auto", "stand", "hold", "stop")
+DECIDE_S = 0.5
+"""``auto``: the cause is decided this long after the alarm (the checks need 0.3 s + 10 steps)."""
 
 # where the loco policy's input (rapt.sim.policies.LocoPolicy.observe) holds each sensor term
 _LOCO_GYRO, _LOCO_Q, _LOCO_DQ, _LOCO_GRAV = slice(29, 32), slice(37, 66), slice(66, 95), slice(95, 98)
@@ -103,6 +106,7 @@ class MonitorInTheLoop:
         """``auto``: the cause picked at the first alarm, with the evidence."""
         self.escalation_step: int | None = None
         self.first_substitution: int | None = None
+        self._decide_at: int | None = None
         self._sub_on = self.sub is not None and self._sensor_mode == "substitute"
         self._log_obs: list[np.ndarray] = []
         self._log_act: list[np.ndarray] = []
@@ -138,6 +142,8 @@ class MonitorInTheLoop:
             if self.mode is None:
                 self.mode = self._first_response(info.t)
                 self._sub_on = self._sub_on and self.mode == "substitute"
+        if self._decide_at is not None and info.t >= self._decide_at:
+            self._decide(info.t)
         if self.mode == "substitute" and self.sub is not None:
             self.sub.observe(v)
             quiet = self.first_substitution is None
@@ -150,11 +156,25 @@ class MonitorInTheLoop:
             if self.response == "hold":
                 self.sim.kd = self.sim.kd * self.damping_gain
             return self.response
-        frozen = self.sub.guard is not None and bool(self.sub.guard.frozen.any())
+        if self.sub.guard is not None and self.sub.guard.frozen.any():
+            self.cause = ("sensor", ["a channel is frozen (staleness guard)"])
+            return self._start(self.policy.response("sensor"))
+        # the checks see the log up to 0.3 s before its end: decide DECIDE_S after the alarm,
+        # substituting what the monitor named meanwhile when sensors are substituted at all
+        self._decide_at = t + int(round(DECIDE_S / CONTROL_DT))
+        return "substitute" if self._sensor_mode == "substitute" else self._start(self.policy.default)
+
+    def _decide(self, t: int) -> None:
+        self._decide_at = None
         self.cause = cause_at_detection(np.asarray(self._log_obs), np.asarray(self._log_act),
-                                        self.sub.schema, action_names(), CONTROL_DT, t,
-                                        self.policy, frozen)  # fmt: skip
+                                        self.sub.schema, action_names(), CONTROL_DT,
+                                        self.alarm_step, self.policy)  # fmt: skip
         mode = self.policy.response(self.cause[0])
+        if mode != self.mode:
+            self._sub_on = mode == "substitute"
+            self.mode = self._start(mode)
+
+    def _start(self, mode: str) -> str:
         if mode == "hold":
             self.sim.kd = self.sim.kd * self.damping_gain
         return mode
