@@ -3,6 +3,10 @@
 Both the streaming monitor and offline scoring call :meth:`Scorer.step`, so a streamed episode
 gets the same scores as the same episode scored in a batch.
 
+:class:`Scorer` (numpy runtime, from a checkpoint) and :class:`OnnxScorer` (onnxruntime, from an
+exported model) are siblings behind one small protocol, :class:`ScoringBackend`; ``step`` returns
+everything the caller needs (:class:`StepScores`), nothing is left on the scorer for it to read.
+
 Objectives, at step t with observation o_t and action a_t:
 
 * reconstruction: x_t = norm(o_t); the network's (mu, log_var) describe o_t itself.
