@@ -100,13 +100,13 @@ def run_rate(ckpt: str, eps, rate: float, seconds: float, domain: int) -> dict:
                 mon.reset()
                 resets += 1
                 o[lagged] = 0.0
-            w = mon.step(o, eps.actions[e][s])
-            same += v.is_anomaly == w.is_anomaly
-            rel = max(rel, abs(v.risk - w.risk) / max(abs(w.risk), 1e-9))
+            ws = mon.step(o, eps.actions[e][s])
+            same += v.is_anomaly == ws.is_anomaly
+            rel = max(rel, abs(v.risk - ws.risk) / max(abs(ws.risk), 1e-9))
             # and against scoring the published walk once from its start (no gaps)
-            w0 = offline[i][s]
-            same_ep += v.is_anomaly == w0.is_anomaly
-            rel_ep = max(rel_ep, abs(v.risk - w0.risk) / max(abs(w0.risk), 1e-9))
+            wf = offline[i][s]
+            same_ep += v.is_anomaly == wf.is_anomaly
+            rel_ep = max(rel_ep, abs(v.risk - wf.risk) / max(abs(wf.risk), 1e-9))
             scored += 1
             steps_seen.add((i, s))
     lat = np.asarray(lat)
