@@ -210,3 +210,4 @@ def test_torch_batch_monitor_matches_numpy_batch_monitor(dynamics_dir, dynamics_
         np.testing.assert_array_equal(a.is_anomaly, b.is_anomaly.numpy())
         fin = np.isfinite(a.risk)
         np.testing.assert_allclose(b.risk.numpy()[fin], a.risk[fin], rtol=1e-3, atol=1e-3)
+        np.testing.assert_allclose(b.cusum.numpy(), a.cusum, rtol=1e-3, atol=1e-3)

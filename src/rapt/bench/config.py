@@ -48,6 +48,11 @@ class BenchConfig:
     """RAPT network size (paper, cpu or tiny)."""
     max_updates: int = 2000
     """RAPT optimiser updates (upper bound; early stopping may end sooner)."""
+    rapt_gates: str = "envelope"
+    """RAPT's calibration: ``envelope`` (the paper's max + k sigma, comparable with the
+    baselines' shared gate) or ``per_hour`` (tail models and CUSUM for ``target_per_hour``)."""
+    target_per_hour: float = 0.1
+    """False alarms per hour for ``rapt_gates="per_hour"``."""
     quick_baselines: bool = False
     """Baselines with their small ``quick()`` budgets."""
     latency_steps: int = 2000
@@ -68,6 +73,8 @@ class BenchConfig:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if self.rapt_gates not in ("envelope", "per_hour"):
+            raise ConfigError(f"rapt_gates={self.rapt_gates!r}; choose envelope or per_hour")
         unknown = [d for d in self.detectors if d not in DETECTORS]
         if unknown:
             raise ConfigError(f"unknown detectors {unknown}; choose from {list(DETECTORS)}")

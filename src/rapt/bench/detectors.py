@@ -31,10 +31,19 @@ class RaptGates:
         return det.traces(episodes)
 
     @staticmethod
-    def fit_gate(det, calib_raw: list, hybrid: bool):
+    def fit_gate(det, calib_raw: list, hybrid: bool, cfg: BenchConfig | None = None):
         from rapt.calibrate.gates import GateConfig, fit_calibration
 
-        return fit_calibration(calib_raw, det.dim_names_, GateConfig(use_range=hybrid))
+        mode = cfg.rapt_gates if cfg is not None else "envelope"
+        gates = GateConfig(mode=mode, use_range=hybrid)
+        if mode == "per_hour":  # 30 % of the calibration episodes check the promised rate
+            gates = GateConfig(mode=mode, use_range=hybrid, target_per_hour=cfg.target_per_hour)
+            n_hold = max(1, int(round(0.3 * len(calib_raw))))
+            ckpt = det.checkpoint_
+            envelope = ckpt.channel_schema().envelope() if hybrid else None
+            return fit_calibration(calib_raw[n_hold:], det.dim_names_, gates,
+                                   holdout=calib_raw[:n_hold], envelope=envelope, dt=ckpt.dt)  # fmt: skip
+        return fit_calibration(calib_raw, det.dim_names_, gates)
 
     @staticmethod
     def risk(gate, raw_i) -> np.ndarray:
@@ -100,6 +109,8 @@ class BenchAdapter:
         return self.gates.raw(self.det, episodes)
 
     def fit_gate(self, calib_raw: list, hybrid: bool):
+        if self.gates is RaptGates:
+            return RaptGates.fit_gate(self.det, calib_raw, hybrid, self.cfg)
         return self.gates.fit_gate(self.det, calib_raw, hybrid)
 
     def risk(self, gate, raw_i) -> np.ndarray:

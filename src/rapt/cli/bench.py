@@ -54,6 +54,10 @@ def bench(
         None, help="Override the number of faulted test episodes per seed."
     ),
     max_updates: int = typer.Option(None, help="Override RAPT's optimiser updates."),
+    rapt_gates: str = typer.Option("envelope", help="RAPT's calibration: envelope (the paper's "
+                                   "rule, as the baselines) or per_hour (tail models + CUSUM)."),
+    target_per_hour: float = typer.Option(0.1, help="False alarms per hour for --rapt-gates "
+                                          "per_hour."),
 ) -> None:
     """Collect, train, calibrate and evaluate every detector; write results.json, results.md, report.html."""
     if ctx.invoked_subcommand is not None:  # 'rapt bench report ...': the subcommand's job
@@ -67,7 +71,8 @@ def bench(
         else tuple(d.strip() for d in detectors.split(",") if d.strip())
     )
     overrides = dict(task=task, policy=policy, detectors=chosen, protocol_b=protocol_b, workers=workers,
-                     backend=backend, address=address)  # fmt: skip
+                     backend=backend, address=address, rapt_gates=rapt_gates,
+                     target_per_hour=target_per_hour)  # fmt: skip
     for k, v in (
         ("test_nominal", test_nominal),
         ("test_faulted", test_faulted),
