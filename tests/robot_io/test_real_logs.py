@@ -283,6 +283,14 @@ def test_score_drift_and_monitor_on_the_whole_log(jackal_ckpt, jackal_yaml, tmp_
     assert s["steps"] == pytest.approx(61.2 * 50, abs=5)
     v = read_verdicts(ann)
     assert len(v["risk"]) == s["steps"]
+    # the bag's own messages are in the annotated MCAP (ROS 2 CDR) and decode to the same values
+    from rapt.robot_io.extract import read_streams
+    from rapt.robot_io.mapping import load_mapping
+
+    m = load_mapping(jackal_yaml)
+    for a, b in zip(read_streams(ann, m), read_streams(JACKAL, m), strict=True):
+        np.testing.assert_array_equal(a.times, b.times)
+        np.testing.assert_array_equal(a.values, b.values)
     assert int(np.sum(v["is_anomaly"])) == s["anomalous_steps"]
     r = cli("drift", ck, JACKAL, "-m", jackal_yaml, "-o", tmp_path / "drift")
     assert r.returncode == 0, r.stderr

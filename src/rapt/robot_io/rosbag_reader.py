@@ -57,3 +57,35 @@ def iter_rosbag(path: str | os.PathLike, topics: list[str] | None = None):
     except Exception as exc:  # rosbags raises its own error types per storage plugin
         kind = "ROS 1 bag" if p.suffix == ".bag" else "ROS 2 bag"
         raise DataError(f"{bag}: cannot read {kind} ({type(exc).__name__}: {exc})") from exc
+
+
+def copy_bag_to_mcap(w, path: str | os.PathLike) -> int:
+    """Write every message of a ROS 1 / ROS 2 bag into the open MCAP writer ``w`` as ROS 2 CDR.
+
+    Each connection becomes a channel whose schema is the type's definition (``ros2msg``), at the
+    bag's log time. Returns the number of messages copied.
+    """
+    require("rosbags", extra="robot", purpose="reading ROS bags")
+    from rosbags.highlevel import AnyReader
+
+    p = Path(path)
+    bag = p.parent if p.suffix == ".db3" else p
+    channels: dict[int, int] = {}
+    n = 0
+    try:
+        with AnyReader([bag], default_typestore=typestore()) as reader:
+            store = reader.typestore
+            for conn, t_ns, raw in reader.messages():
+                key = id(conn)
+                if key not in channels:
+                    text, _ = store.generate_msgdef(conn.msgtype, ros_version=2)
+                    sid = w.register_schema(conn.msgtype, "ros2msg", text.encode())
+                    channels[key] = w.register_channel(conn.topic, "cdr", sid)
+                data = store.serialize_cdr(reader.deserialize(raw, conn.msgtype), conn.msgtype)
+                w.add_message(channels[key], int(t_ns), bytes(data), int(t_ns), n)
+                n += 1
+    except Exception as exc:  # rosbags raises its own error types per storage plugin
+        raise DataError(
+            f"{bag}: cannot copy the bag into the MCAP ({type(exc).__name__}: {exc})"
+        ) from exc
+    return n

@@ -180,7 +180,7 @@ def score_log(
             scored.verdicts,
             res.tick_ns,
             ckpt.dim_names,
-            copy_from=log if Path(log).suffix == ".mcap" else None,
+            copy_from=None if Path(log).suffix == ".csv" else log,
             gap_ns=gap_ns,
             warn_risk=warn_risk,
         )

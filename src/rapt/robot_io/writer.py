@@ -59,7 +59,11 @@ def write_annotated(
     warn_risk: float = 0.7,
     name: str = "rapt monitor",
 ) -> Path:
-    """Write ``verdicts`` (per segment, per step) at ``tick_ns``; copy ``copy_from`` (MCAP) first."""
+    """Write ``verdicts`` (per segment, per step) at ``tick_ns``; copy ``copy_from`` first.
+
+    ``copy_from`` is the scored log: an MCAP is copied record by record; a ROS 1 or ROS 2 bag is
+    written as ROS 2 CDR with each type's definition, so Foxglove shows it beside the verdicts.
+    """
     mcap_writer = require("mcap.writer", extra="robot", purpose="writing MCAP files")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -69,6 +73,10 @@ def write_annotated(
         w.start(profile="ros2", library="rapt-monitor")
         if copy_from is not None and Path(copy_from).suffix == ".mcap":
             _copy(w, copy_from)
+        elif copy_from is not None:
+            from rapt.robot_io.rosbag_reader import copy_bag_to_mcap
+
+            copy_bag_to_mcap(w, copy_from)
         types = {
             VERDICT_TOPIC: "rapt_msgs/msg/Verdict",
             STATUS_TOPIC: "diagnostic_msgs/msg/DiagnosticStatus",
