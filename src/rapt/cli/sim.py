@@ -25,7 +25,7 @@ def install_assets_cmd(
         bool, typer.Option("--check", help="Only report whether the assets are found.")
     ] = False,
 ) -> None:
-    """Install the holosoma wheels (G1 MJCF + ONNX policies) with pip --no-deps."""
+    """Install the holosoma and mjlab wheels (G1 MJCFs + ONNX policies) with pip --no-deps."""
     from rapt.sim.assets import assets_available, install_assets, install_hint
 
     if check:
@@ -74,6 +74,14 @@ def collect(
             "(default: $RAY_ADDRESS, else a local Ray with --workers CPUs)."
         ),
     ] = None,
+    robot_model: Annotated[
+        str,
+        typer.Option(
+            "--robot-model",
+            help="G1 model the policies drive: holosoma (their own sim2sim MJCF) | mjlab "
+            "(mjlab's G1 MJCF: a model-to-model gap).",
+        ),
+    ] = "holosoma",
 ) -> None:
     """Collect episodes (nominal or faulted) and write them in the core episode format."""
     from rapt.errors import RaptError
@@ -86,7 +94,7 @@ def collect(
             task=task, policy=policy, episodes=episodes, seconds=seconds, faults=faults,
             workers=workers, seed=seed, stop_on_fall=stop_on_fall, progress=progress,
             randomization=None if randomize else NO_RANDOMIZATION, backend=backend,
-            address=address,
+            address=address, robot_model=robot_model,
         )  # fmt: skip
     except RaptError as exc:
         _fail(str(exc))

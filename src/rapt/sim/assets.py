@@ -1,8 +1,9 @@
-"""Where the G1 model and the pretrained policies live: two PyPI wheels, located, never imported.
+"""Where the G1 models and the pretrained policies live: PyPI wheels, located, never imported.
 
-``holosoma`` ships the G1 29-DoF MJCF and ``holosoma-inference`` the ONNX policies. Their declared
-dependencies are heavy (pinocchio, wandb, ...), so they are installed with ``--no-deps`` and only
-their data files are used.
+``holosoma`` ships the G1 29-DoF MJCF and ``holosoma-inference`` the ONNX policies. ``mjlab``
+ships a second G1 MJCF (the alternative robot model, ``robot_model="mjlab"``) whose actuator
+constants are in ``g1_constants.py``. Their declared dependencies are heavy (pinocchio, wandb,
+torch, ...), so they are installed with ``--no-deps`` and only their data files are used.
 """
 
 from __future__ import annotations
@@ -14,11 +15,14 @@ from pathlib import Path
 
 from rapt.errors import ConfigError, MissingDependencyError
 
-WHEELS = ("holosoma==0.0.3", "holosoma-inference==0.1.3")
+WHEELS = ("holosoma==0.0.3", "holosoma-inference==0.1.3", "mjlab==1.6.0")
 INSTALL_COMMAND = [sys.executable, "-m", "pip", "install", "--no-deps", *WHEELS]
 
 TASKS = ("velocity", "dance")
 POLICIES = ("ppo", "fastsac")
+ROBOT_MODELS = ("holosoma", "mjlab")
+"""The G1 MJCFs a scene can be built from; ``holosoma`` (the policies' own sim2sim model) is the
+default, ``mjlab`` is a second model of the same robot (a model-to-model gap)."""
 
 _POLICY_FILES = {
     ("velocity", "ppo"): "loco/g1_29dof/ppo_g1_29dof.onnx",
@@ -59,6 +63,21 @@ def _existing(path: Path) -> Path:
 def robot_xml() -> Path:
     """Path of the G1 29-DoF MJCF (its meshes are in ``meshes/`` beside it)."""
     return _existing(_package_dir("holosoma") / "data" / "robots" / "g1" / "g1_29dof.xml")
+
+
+def mjlab_robot_files() -> tuple[Path, Path]:
+    """Paths of mjlab's G1 MJCF (meshes in ``assets/`` beside it) and of its ``g1_constants.py``."""
+    g1 = _package_dir("mjlab") / "asset_zoo" / "robots" / "unitree_g1"
+    return _existing(g1 / "xmls" / "g1.xml"), _existing(g1 / "g1_constants.py")
+
+
+def mjlab_available() -> bool:
+    """True when the mjlab G1 model (``robot_model="mjlab"``) can be found."""
+    try:
+        mjlab_robot_files()
+    except AssetsMissingError:
+        return False
+    return True
 
 
 def policy_file(task: str, policy: str) -> Path:

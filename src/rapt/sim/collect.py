@@ -14,7 +14,7 @@ import numpy as np
 
 from rapt.distributed import BACKENDS, run_tasks
 from rapt.errors import ConfigError
-from rapt.sim.assets import POLICIES, TASKS, check_choice
+from rapt.sim.assets import POLICIES, ROBOT_MODELS, TASKS, check_choice
 from rapt.sim.faults import parse_faults
 from rapt.sim.randomize import Randomization
 from rapt.sim.rollout import EpisodeRecord, Simulator
@@ -35,9 +35,9 @@ def fault_plan(episodes: int, faults: str | list[str]) -> list[str]:
     return ["none"] * episodes if not names else [names[i % len(names)] for i in range(episodes)]
 
 
-def _init_worker(task: str, policy: str) -> None:
+def _init_worker(task: str, policy: str, robot_model: str = "holosoma") -> None:
     """Once per worker process (see :mod:`rapt.distributed`): the simulator its episodes reuse."""
-    _WORKER["sim"] = Simulator(task, policy)
+    _WORKER["sim"] = Simulator(task, policy, robot_model=robot_model)
 
 
 def _run(job: tuple) -> EpisodeRecord:
@@ -61,6 +61,7 @@ def collect(
     progress: bool = True,
     backend: str = "local",
     address: str | None = None,
+    robot_model: str = "holosoma",
 ):
     """Run ``episodes`` episodes and return them as :class:`rapt.data.Episodes`.
 
@@ -70,12 +71,15 @@ def collect(
             started when no ``address`` is given.
         backend: ``local`` or ``ray`` (see :func:`rapt.distributed.run_tasks`).
         address: the Ray cluster to connect to (``auto``, ``HOST:6379``, ``ray://HOST:10001``).
+        robot_model: ``holosoma`` (default) or ``mjlab``: the G1 MJCF the policies drive
+            (``mjlab`` is a model-to-model gap, see :func:`rapt.sim.scene.build_g1`).
 
     Raises:
         rapt.distributed.TaskError: an episode failed (naming it); nothing partial is returned.
     """
     check_choice("task", task, TASKS)
     check_choice("policy", policy, POLICIES)
+    check_choice("robot model", robot_model, ROBOT_MODELS)
     if episodes < 1:
         raise ConfigError(f"episodes={episodes} must be at least 1")
     if seconds < 2 * CONTROL_DT:
@@ -90,7 +94,7 @@ def collect(
         (i, episode_seed(seed, i), plan[i], seconds, cfg, stop_on_fall) for i in range(episodes)
     ]
     records = run_tasks(_run, jobs, backend=backend, workers=min(workers, episodes),
-                        address=address, initializer=_init_worker, initargs=(task, policy),
+                        address=address, initializer=_init_worker, initargs=(task, policy, robot_model),
                         progress=progress, label=f"{task}/{policy}")  # fmt: skip
     return to_episodes(records, task)
 

@@ -85,13 +85,25 @@ def _streams(seed: int) -> dict[str, np.random.Generator]:
 
 
 class Simulator:
-    """A G1 and one policy, reused across episodes (each episode gets a fresh model copy)."""
+    """A G1 and one policy, reused across episodes (each episode gets a fresh model copy).
 
-    def __init__(self, task: str = "velocity", policy: str = "ppo", visual: bool = False):
+    ``robot_model``: the MJCF the robot is built from, ``holosoma`` (default, the policies' own
+    sim2sim model) or ``mjlab`` (a second model of the same robot: a model-to-model gap; see
+    :func:`rapt.sim.scene.build_g1`).
+    """
+
+    def __init__(
+        self,
+        task: str = "velocity",
+        policy: str = "ppo",
+        visual: bool = False,
+        robot_model: str = "holosoma",
+    ):
         check_choice("task", task, TASKS)
         self.mujoco = require("mujoco", extra="sim", purpose="rapt.sim")
         self.task, self.policy_name = task, policy
-        self.g1 = build_g1(visual=visual)
+        self.robot_model = robot_model
+        self.g1 = build_g1(visual=visual, model=robot_model)
         self.policy = load_policy(task, policy, self.g1)
 
     def run(
@@ -188,6 +200,8 @@ class Simulator:
             "nominal": {k: v for k, v in nominal.items() if k != "gain_scale"},
             "fault_params": fault.record() if fault is not None else {},
         }  # fmt: skip
+        if self.robot_model != "holosoma":  # the default model's records stay as they were
+            meta["robot_model"] = self.robot_model
         return EpisodeRecord(
             obs=np.array(rec["obs"], np.float32).reshape(len(rec["obs"]), -1),
             obs_clean=np.array(rec["clean"], np.float32).reshape(len(rec["obs"]), -1),
