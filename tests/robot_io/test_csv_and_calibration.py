@@ -10,7 +10,7 @@ import pytest
 
 from rapt.checkpoint import Checkpoint
 from rapt.data.synthetic import generate_oscillators
-from rapt.errors import DataError
+from rapt.errors import ConfigError, DataError
 from rapt.monitor.monitor import Monitor
 from rapt.robot_io.calibrate_logs import calibrate_from_logs, load_logs, poisson_upper_bound
 from rapt.robot_io.csv_log import write_csv_log
@@ -174,3 +174,22 @@ def test_csv_deploy_logs_become_training_episodes(tmp_path):
     assert [round(x.shape[0] * e.dt) for x in e.obs] == [5, 6, 5, 6]
     assert [m["start_s"] for m in e.meta] == pytest.approx([1.0, 6.0, 1.0, 6.0])
     np.testing.assert_allclose(e.obs[1][0], eps.obs[0][int(round(6.0 / eps.dt))], rtol=1e-6)
+
+
+def test_calibrate_from_logs_keeps_the_existing_gate_config(osc_ckpt_dir, tmp_path):
+    """With no config, a recalibration keeps range off and persistence 2/3 from the checkpoint."""
+    from rapt.calibrate.gates import Calibration, GateConfig
+    from rapt.monitor.calibrate import calibrate_checkpoint
+    from rapt.robot_io.calibrate_logs import recalibration_config
+
+    eps = generate_oscillators(4, 10.0, seed=27)
+    ckpt = Checkpoint.load(osc_ckpt_dir)
+    chosen = GateConfig(mode="envelope", use_range=False, persistence_k=2, persistence_n=3)
+    ckpt, _ = calibrate_checkpoint(ckpt, eps, chosen)
+    logs = [write_csv_log(eps, tmp_path / f"r{i}.csv", episode=i) for i in range(2)]
+    new, _ = calibrate_from_logs(ckpt, load_logs(logs, ckpt, None), chunk_s=5.0)
+    assert Calibration.from_dict(new.calibration).config == chosen
+    cfg, changed = recalibration_config(ckpt, k_local=7.0, use_range=None)
+    assert (cfg.k_local, cfg.use_range, changed) == (7.0, False, ["k_local"])
+    with pytest.raises(ConfigError, match=r"gate option\(s\) \['k_lokal'\]"):
+        recalibration_config(ckpt, k_lokal=1.0)

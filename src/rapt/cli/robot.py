@@ -106,36 +106,14 @@ def _persistence(text: str) -> tuple[int, int]:
 
 
 def recalibration_config(ckpt, **given):
-    """The checkpoint's gate configuration with only the options the user gave replaced.
+    """The checkpoint's gate configuration with only the options given (not None) replaced;
+    ``persistence`` is the command line's "K/N"."""
+    from rapt.robot_io.calibrate_logs import recalibration_config as keep_existing
 
-    Options left at None keep the existing calibration's value (defaults without one), so a
-    recalibration never resets a setting chosen earlier; fields GateConfig gains later pass
-    through untouched.
-    """
-    from dataclasses import fields, replace
-
-    from rapt.calibrate import GateConfig
-    from rapt.calibrate.gates import Calibration
-    from rapt.errors import ConfigError
-
-    base = Calibration.from_dict(ckpt.calibration).config if ckpt.calibration else GateConfig()
-    if given.get("persistence") is not None:
-        given["persistence_k"], given["persistence_n"] = _persistence(given["persistence"])
-    given.pop("persistence", None)
-    known = {f.name for f in fields(GateConfig)}
-    changes = {k: v for k, v in given.items() if v is not None}
-    unknown = sorted(set(changes) - known)
-    if unknown:  # an option this GateConfig cannot take would be dropped silently
-        raise ConfigError(
-            f"gate option(s) {unknown} are not gate settings here; known: {sorted(known)}"
-        )
-    cfg = replace(base, **changes)
-    if "target_far" in changes and cfg.mode != "target_far":
-        raise ConfigError(
-            f"--target-far {changes['target_far']:g} only acts in target_far mode and the gates "
-            f"are in {cfg.mode} mode; add --mode target_far or leave --target-far out"
-        )
-    return cfg, sorted(changes)
+    text = given.pop("persistence", None)
+    if text is not None:
+        given["persistence_k"], given["persistence_n"] = _persistence(text)
+    return keep_existing(ckpt, **given)
 
 
 def describe_gates(cfg) -> str:

@@ -14,11 +14,12 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
+from dataclasses import fields, replace
 from typing import Any
 
 import numpy as np
 
-from rapt.calibrate.gates import GateConfig, fit_calibration
+from rapt.calibrate.gates import Calibration, GateConfig, fit_calibration
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
 from rapt.errors import ConfigError, DataError
@@ -71,6 +72,29 @@ def _alarm_events(risk: np.ndarray) -> int:
     return int(on[0] + np.sum(on[1:] & ~on[:-1])) if on.size else 0
 
 
+def recalibration_config(ckpt: Checkpoint, **given: Any) -> tuple[GateConfig, list[str]]:
+    """The checkpoint's gate configuration with only the settings given (not None) replaced.
+
+    A recalibration never resets a setting chosen earlier (range off, persistence, ...); fields
+    GateConfig gains later pass through untouched. Returns the config and the changed names.
+    """
+    base = Calibration.from_dict(ckpt.calibration).config if ckpt.calibration else GateConfig()
+    known = {f.name for f in fields(GateConfig)}
+    changes = {k: v for k, v in given.items() if v is not None}
+    unknown = sorted(set(changes) - known)
+    if unknown:  # an option this GateConfig cannot take would be dropped silently
+        raise ConfigError(
+            f"gate option(s) {unknown} are not gate settings here; known: {sorted(known)}"
+        )
+    cfg = replace(base, **changes)
+    if "target_far" in changes and cfg.mode != "target_far":
+        raise ConfigError(
+            f"--target-far {changes['target_far']:g} only acts in target_far mode and the gates "
+            f"are in {cfg.mode} mode; add --mode target_far or leave --target-far out"
+        )
+    return cfg, sorted(changes)
+
+
 def calibrate_from_logs(
     ckpt: Checkpoint,
     nominal: Episodes,
@@ -79,8 +103,11 @@ def calibrate_from_logs(
     confidence: float = 0.95,
     chunk_s: float = 10.0,
 ) -> tuple[Checkpoint, dict[str, Any]]:
-    """Refit the gates on ``nominal`` (verified nominal logs) and report false alarms per hour."""
-    cfg = config or GateConfig()
+    """Refit the gates on ``nominal`` (verified nominal logs) and report false alarms per hour.
+
+    ``config`` None keeps the gate configuration of the checkpoint's existing calibration.
+    """
+    cfg = config or recalibration_config(ckpt)[0]
     if not target_per_hour > 0:
         raise ConfigError(f"target_per_hour={target_per_hour}; must be > 0 (e.g. 1)")
     if not 0 < confidence < 1:
