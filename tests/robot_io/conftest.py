@@ -55,8 +55,8 @@ def g1_faulted():
 @pytest.fixture(scope="session")
 def g1_ckpt_dir(g1_nominal, tmp_path_factory):
     """A tiny monitor: 30 updates on 4 episodes, calibrated (envelope) on all 6."""
-    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.model import preset
+    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.train.config import TrainConfig
     from rapt.train.trainer import train_model
 
@@ -75,9 +75,9 @@ def g1_ckpt_dir(g1_nominal, tmp_path_factory):
 @pytest.fixture(scope="session")
 def osc_ckpt_dir(tmp_path_factory):
     """A briefly trained forward-dynamics monitor on the synthetic oscillators (12 dims)."""
-    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.data.synthetic import generate_oscillators
     from rapt.model import preset
+    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.train.config import TrainConfig
     from rapt.train.trainer import train_model
 
