@@ -26,17 +26,21 @@ def install_assets_cmd(
     ] = False,
 ) -> None:
     """Install the holosoma and mjlab wheels (G1 MJCFs + ONNX policies) with pip --no-deps."""
-    from rapt.sim.assets import assets_available, install_assets, install_hint
+    from rapt.sim.assets import assets_available, install_assets, install_hint, mjlab_available
 
     if check:
         ok = assets_available()
         typer.echo("assets: found" if ok else f"assets: missing; install with: {install_hint()}")
+        if ok and not mjlab_available():
+            typer.echo(
+                f"mjlab G1 model (--robot-model mjlab): missing; add it with: {install_hint()}"
+            )
         raise typer.Exit(0 if ok else 1)
     typer.echo(f"running: {install_hint()}")
     rc = install_assets()
     if rc != 0:
         _fail(f"pip exited with status {rc}; run the command above by hand to see why")
-    if not assets_available():
+    if not (assets_available() and mjlab_available()):
         _fail("pip succeeded but the asset files are still not found; check the environment")
     typer.echo("assets installed")
 

@@ -110,7 +110,11 @@ def sample_nominal(cfg: Randomization, rng: np.random.Generator, n_steps: int) -
 
 
 def apply_nominal(sim, p: dict[str, Any]) -> None:
-    """Write the sampled variation into the episode's model and gains."""
+    """Write the sampled variation into the episode's model and gains.
+
+    The floor friction reaches the feet of both robot models: holosoma's through its foot-floor
+    contact pairs (``pair_friction``), mjlab's through the floor geom (its feet carry none).
+    """
     if not p:
         return
     import mujoco
