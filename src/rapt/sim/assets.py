@@ -54,7 +54,7 @@ def _package_dir(package: str) -> Path:
 def _existing(path: Path) -> Path:
     if not path.is_file():
         raise AssetsMissingError(
-            f"asset file {path} is missing (incomplete or different holosoma version); "
+            f"asset file {path} is missing (incomplete install or a different wheel version); "
             f"reinstall with: {install_hint()} --force-reinstall"
         )
     return path
