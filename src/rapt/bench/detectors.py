@@ -64,7 +64,7 @@ class ScoreGates:
         return list(zip(det.score(episodes), episodes.obs))
 
     @staticmethod
-    def fit_gate(det, calib_raw: list, hybrid: bool):
+    def fit_gate(det, calib_raw: list, hybrid: bool, cfg: BenchConfig | None = None):
         from rapt.baselines.gate import ScoreGate
 
         return ScoreGate.fit([s for s, _ in calib_raw], [o for _, o in calib_raw], hybrid=hybrid)
@@ -109,9 +109,7 @@ class BenchAdapter:
         return self.gates.raw(self.det, episodes)
 
     def fit_gate(self, calib_raw: list, hybrid: bool):
-        if self.gates is RaptGates:
-            return RaptGates.fit_gate(self.det, calib_raw, hybrid, self.cfg)
-        return self.gates.fit_gate(self.det, calib_raw, hybrid)
+        return self.gates.fit_gate(self.det, calib_raw, hybrid, self.cfg)
 
     def risk(self, gate, raw_i) -> np.ndarray:
         return self.gates.risk(gate, raw_i)
