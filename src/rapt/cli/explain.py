@@ -133,7 +133,7 @@ def register(app: typer.Typer) -> None:
         val: str = typer.Option("val", help="Validation split(s) for the temperature."),
         keep_variants: bool = typer.Option(False, help="Also train on the held-out fault "
                                            "variants (default: leave them for evaluation)."),
-        max_iter: int = typer.Option(150, help="Boosting rounds."),
+        max_iter: int = typer.Option(60, help="Boosting rounds."),
     ) -> None:
         """Train the learned diagnosis on a fault library (gradient-boosted trees, skops)."""
         from rapt.diagnose.classifier import TrainConfig, fit

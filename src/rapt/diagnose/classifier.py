@@ -22,6 +22,7 @@ import hashlib
 import json
 import math
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,15 +43,15 @@ TRUSTED_TYPES = ("sklearn.ensemble._hist_gradient_boosting.predictor.TreePredict
 class TrainConfig:
     """How the trees are grown (scikit-learn ``HistGradientBoostingClassifier``)."""
 
-    max_iter: int = 150
+    max_iter: int = 60
     """Boosting rounds (each adds one tree per class)."""
-    learning_rate: float = 0.08
+    learning_rate: float = 0.15
     """Shrinkage per round."""
     max_leaf_nodes: int = 15
     """Leaves per tree."""
-    min_samples_leaf: int = 5
+    min_samples_leaf: int = 10
     """Fewest training episodes in a leaf."""
-    l2_regularization: float = 1.0
+    l2_regularization: float = 5.0
     """L2 penalty on leaf values."""
     balanced: bool = True
     """Weight episodes so that every cause counts equally."""
@@ -217,7 +218,8 @@ def fit(
     centre = np.nan_to_num(centre)
     spread = np.maximum(np.nan_to_num(q75 - q25), 1e-3 + 0.05 * np.abs(centre))
     z = (X - centre) / spread
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a class whose feature never ran: NaN -> 0
         profiles = np.stack([np.nanmedian(z[yi == c], axis=0) for c in range(len(classes))])
     model = DiagnosisModel(est, classes, list(feature_names), 1.0, centre, spread,
                            np.nan_to_num(profiles), dict(info or {}))  # fmt: skip

@@ -5,7 +5,7 @@ weight to the causes that would produce it. Two layers:
 
 * the saliency rubric (weight ``SALIENCY_WEIGHT``): which body parts carry the attribution, how
   concentrated it is, persistence, the gate that fired, signatures of the top dimensions;
-* the physical checks (``evidence["checks"]``, see ``rapt.explain.evidence.physical_checks``):
+* the physical checks (``evidence["checks"]``, see ``rapt.explain.physical.physical_checks``):
   frozen or replayed readings, positions that do not integrate their velocities, a gyro that
   disagrees with the turning gravity direction, joints that stop following their targets, and
   the alarm time from the start of the log.
