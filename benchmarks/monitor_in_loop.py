@@ -77,8 +77,9 @@ def run_walk(job: tuple) -> dict:
         out = {"fall_step": int(rec.fall_step), "steps": len(rec.obs),
                "wall_s": round(time.perf_counter() - t0, 2)}  # fmt: skip
         err = _heading_error(rec)
+        row.setdefault("onset", int(rec.onset))
+        row.setdefault("fault_params", rec.meta["fault_params"])
         if r == "none":
-            row["onset"], row["fault_params"] = int(rec.onset), rec.meta["fault_params"]
             base_err = err
             out["tracking_error"] = float(err.mean())
         if guard is not None:
@@ -96,7 +97,7 @@ def run_walk(job: tuple) -> dict:
                 out["channels"] = [n for n, e in zip(guard.sub.dim_names, guard.sub.ever) if e]
                 if sub.any():
                     out["tracking_error_substituted"] = float(err[sub].mean())
-                    n = min(len(base_err), len(sub))
+                    n = min(len(base_err), len(sub)) if base_err is not None else 0
                     same = sub[:n]
                     if same.any():
                         out["tracking_error_same_steps_without"] = float(base_err[:n][same].mean())
@@ -125,7 +126,8 @@ def summarise(rows: list[dict], responses: tuple[str, ...]) -> dict:
                   if "tracking_error_same_steps_without" in x]  # fmt: skip
             entry["tracking_error_substituted"] = float(np.mean(te)) if te else None
             entry["tracking_error_same_steps_without"] = float(np.mean(tb)) if tb else None
-        entry["tracking_error_none"] = float(np.mean([r["none"]["tracking_error"] for r in rs]))
+        if "none" in responses:
+            entry["tracking_error_none"] = float(np.mean([r["none"]["tracking_error"] for r in rs]))
         table[fault] = entry
     return table
 
