@@ -218,3 +218,33 @@ def test_cli_train_and_evaluate_on_a_tiny_library(tiny, tmp_path):
     assert out.returncode == 0, out.stderr
     assert "### model: test" in out.stdout and "### rubric: test" in out.stdout
     assert "top-1" in out.stdout and "| swapped_channels |" in out.stdout
+
+
+def test_shipped_model_loads_and_matches_todays_features(tiny, tmp_path):
+    """The shipped model verifies, knows the simulator's 15 causes and expects exactly the
+    features evidence_features computes; a tampered copy is refused."""
+    import shutil
+
+    from rapt.diagnose import DEFAULT_MODEL
+    from rapt.diagnose.taxonomy import SIM_FAULT_TO_CAUSE
+
+    model = DiagnosisModel.load(DEFAULT_MODEL)
+    sim_causes = {v for k, v in SIM_FAULT_TO_CAUSE.items() if k not in ("bias", "freeze", "scale")}
+    assert set(model.classes) == sim_causes
+    assert model.feature_names == list(evidence_features(tiny[1][0][1]))
+    assert diagnose(tiny[1][0][1])["classifier"] == "learned"
+    copy = shutil.copytree(DEFAULT_MODEL, tmp_path / "copy")
+    (copy / "model.json").write_text((copy / "model.json").read_text().replace("1", "2", 1))
+    with pytest.raises(CheckpointError, match="SHA-256"):
+        DiagnosisModel.load(copy)
+
+
+def test_risk_profile_keys_are_the_features_keys():
+    """The evidence's risk profile and the features agree on its fields."""
+    from rapt.diagnose.features import RISK_KEYS
+    from rapt.explain.evidence import risk_profile
+
+    r = np.r_[np.zeros(60), np.linspace(0, 2, 40), np.full(60, 2.0)]
+    prof = risk_profile(r, 80, 0.02)
+    assert tuple(prof) == RISK_KEYS
+    assert prof["before_max"] < 1.0 <= prof["after_1s_mean"] and prof["log_after_s"] == 1.6

@@ -31,6 +31,9 @@ NEVER_READ = ("ground_truth", "context", "fault_params", "obs_clean", "fell", "f
 ROLES = ("joint_pos", "joint_vel", "gyro", "gravity", "orientation", "command", "last_action",
          "action_input", "other")  # fmt: skip
 CHECKS = ("position_velocity", "imu", "tracking")
+RISK_KEYS = ("before_mean", "before_max", "rise_s", "after_1s_mean", "after_3s_mean",
+             "after_3s_max", "after_3s_alarm", "peak_after_s", "log_after_s")  # fmt: skip
+"""The keys of ``evidence["risk_profile"]`` (:func:`rapt.explain.evidence.risk_profile`)."""
 
 
 def _f(x: Any) -> float:
@@ -68,8 +71,10 @@ def _detection(ev: dict[str, Any], out: dict[str, float]) -> None:
     out["gate_range_n"] = float(len(gates.get("range", [])))
     out["gate_accumulated"] = float(bool(gates.get("accumulated")))
     out["ep_dims"] = _f(ep.get("n_dims"))
-    for k, v in (ev.get("risk_profile") or {}).items():
-        out[f"risk_{k}"] = min(_f(v), 8.0) if k == "log_after_s" else _f(v)
+    prof = ev.get("risk_profile") or {}
+    for k in RISK_KEYS:
+        v = _f(prof.get(k))
+        out[f"risk_{k}"] = min(v, 8.0) if k == "log_after_s" else v
 
 
 def _saliency(ev: dict[str, Any], out: dict[str, float]) -> None:
