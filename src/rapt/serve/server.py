@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -98,7 +99,8 @@ class ServeStats:
     stale_verdicts: int = 0
     alarms: int = 0
     damping_sent: int = 0
-    step_us: list[float] = field(default_factory=list)
+    step_us: deque = field(default_factory=lambda: deque(maxlen=100_000))
+    """Monitor.step wall times (µs) of the most recent ticks (bounded: rapt serve runs for days)."""
 
     def summary(self) -> dict:
         s = np.asarray(self.step_us) if self.step_us else np.zeros(1)
@@ -160,7 +162,8 @@ class Server:
         self.diag_w = self.bus.writer("rt/diagnostics", idl.DiagnosticArray_) if cfg.diagnostics else None
         self.alarm_w = (self.bus.writer("rt/rapt/alarm", idl.Alarm_, depth=1, transient=True)
                         if cfg.safety != "off" else None)
-        self.damp_w = self.bus.writer("rt/lowcmd", idl.LowCmd_, reliable=False, depth=4) \
+        # reliable: it reaches both reliable and best-effort rt/lowcmd readers
+        self.damp_w = self.bus.writer("rt/lowcmd", idl.LowCmd_, reliable=True, depth=4) \
             if cfg.safety == "damp" else None
         self.guard = GuardCondition(self.bus.participant)
         self.ws.attach(self.guard)
