@@ -115,3 +115,14 @@ def test_serving_never_imports_torch(g1_ckpt_dir):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
+
+
+def test_cli_serve_says_how_to_choose_a_transport(g1_ckpt_dir):
+    """``rapt serve CKPT`` without a transport exits 2 and names the flag to add."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "rapt.cli.main", "serve", str(g1_ckpt_dir)],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    assert "add --dds" in out.stdout + out.stderr
