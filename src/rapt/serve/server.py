@@ -3,7 +3,7 @@
 One thread, one WaitSet. Each wake takes everything the readers hold, handles it in source-time
 order, then checks the deadlines::
 
-    rt/lowstate --decode, CRC--> tick grid (monitor rate) --> pending state
+    rt/lowstate --decode, CRC--> every N-th state (monitor rate) --> pending state
     rt/lowcmd  --decode, CRC--> the command answering the pending state --> Monitor.step
                                                           --> rt/rapt/verdict (+ rt/diagnostics)
     watchdog: no good state for stale_after periods --> a ``stale`` verdict every period,
@@ -15,9 +15,11 @@ Every N-th state after a gap is a monitor tick, N = round(state rate / monitor r
 first monitor period of each segment (at least ``RATE_PROBE`` intervals; those states only
 measure, scoring starts after them). Counting messages instead of reading clocks keeps the
 decimation exact when a publisher catches up after a hiccup; a publisher that bursts during the
-measurement makes it wrong, so give the rate when you know it. A forward-dynamics monitor judges (state, action taken after
-it): the tick waits for the first LowCmd_ written at or after the state, for at most
-``command_wait`` periods, then scores with the previous command (counted as late).
+measurement makes it wrong, so give the rate when you know it.
+
+A forward-dynamics monitor judges (state, action taken after it): the tick waits for the first
+LowCmd_ written at or after the state, for at most ``command_wait`` periods, then scores with the
+previous command (counted as late).
 """
 
 from __future__ import annotations
