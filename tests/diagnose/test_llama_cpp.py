@@ -38,7 +38,7 @@ needs_llm = pytest.mark.skipif(
 @pytest.mark.slow
 def test_local_model_returns_a_parsed_top3(dynamics_dir, tmp_path):
     """A local GGUF answers the real prompt; the result is 3 distinct taxonomy keys, parsed from
-    the answer or, when it does not parse, from the offline rules with the fallback stated.
+    the answer or, when it does not parse, from the classifier with the fallback stated.
 
     The model runs in a subprocess (`rapt diagnose`), so a native crash of llama.cpp fails this
     test instead of killing the test session."""
@@ -56,7 +56,7 @@ def test_local_model_returns_a_parsed_top3(dynamics_dir, tmp_path):
     # silently (with the 270M Gemma that is what happens: see docs/explain.md)
     assert result.get("raw_answer", "").strip()
     if "fallback" in result:
-        assert "offline" in json.dumps(result["notes"]).lower(), result["notes"]
+        assert "classifier" in json.dumps(result["notes"]).lower(), result["notes"]
     keys = [r["key"] for r in result["ranking"]]
     assert len(keys) == 3 and len(set(keys)) == 3, result.get("raw_answer", "")[:500]
     assert set(keys) <= {c.key for c in DEFAULT_TAXONOMY}

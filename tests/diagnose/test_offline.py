@@ -34,10 +34,12 @@ def test_gain_loss_ranks_actuator_cause(dynamics_ckpt):
 
 
 def test_offline_is_default_and_explains_itself(dynamics_ckpt):
-    """With no provider the diagnosis is offline, three causes, each with its reasons."""
+    """With no provider the diagnosis is offline, three causes, each with its reasons; without
+    a learned model the rubric ranks."""
     ev = next(_detected(dynamics_ckpt, generate_oscillators(2, 10.0, "bias", seed=7)))
-    res = diagnose(ev)
-    assert res["provider"] == "offline" and len(res["ranking"]) == 3
+    assert diagnose(ev)["classifier"] == "learned"
+    res = diagnose(ev, model=None)
+    assert res["provider"] == "offline" and res["classifier"] == "rubric" and len(res["ranking"]) == 3
     assert "jumps" in res["ranking"][0]["reasoning"] or "concentrated" in res["ranking"][0]["reasoning"]
 
 

@@ -92,7 +92,7 @@ def test_anthropic_round_trip(stub, monkeypatch):
 
 
 def test_http_error_never_shows_key_and_falls_back(stub, monkeypatch):
-    """An HTTP 500 is reported without the key and the offline ranking is used."""
+    """An HTTP 500 is reported without the key and the classifier's ranking is used."""
     monkeypatch.setenv("MY_KEY", SECRET)
     _Stub.status = 500
     prov = make_provider("openai", model="m", base_url=stub, api_key_env="MY_KEY")
@@ -100,7 +100,7 @@ def test_http_error_never_shows_key_and_falls_back(stub, monkeypatch):
         prov.complete("x", [])
     assert SECRET not in str(exc.value) and "HTTP 500" in str(exc.value)
     res = diagnose(EVIDENCE, prov)
-    assert res["fallback"] == "offline" and len(res["ranking"]) == 3
+    assert res["fallback"] == res["classifier"] and len(res["ranking"]) == 3
     assert SECRET not in json.dumps(res)
 
 
@@ -112,7 +112,7 @@ def test_timeout_is_enforced_off_the_caller_thread(stub):
     fut = diagnose_async(EVIDENCE, prov)
     assert time.monotonic() - t0 < 0.1
     res = fut.result(timeout=10)
-    assert res["fallback"] == "offline" and "timeout" in res["notes"][0]
+    assert res["fallback"] == res["classifier"] and "timeout" in res["notes"][0]
 
 
 def test_none_provider_writes_prompt_and_images(tmp_path):
