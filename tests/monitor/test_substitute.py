@@ -226,3 +226,18 @@ def test_config_errors_name_the_field():
         SubstitutionConfig(roles=("command",))
     with pytest.raises(ConfigError, match="release_s"):
         SubstitutionConfig(release_s=5.0, max_s=2.0)
+
+
+def test_a_faulty_sensor_that_may_not_be_substituted_escalates(ckpt, schema):
+    """With only positions substitutable, a flagged velocity escalates at once (substituting the
+    others would leave the fault in the loop); a flagged position is substituted."""
+    mon = _monitor(ckpt, "numpy")
+    sub = ChannelSubstitution.from_monitor(mon, schema, SubstitutionConfig(roles=("joint_pos",)))
+    d = len(ckpt.dim_names)
+    sub.flag(["x1"])
+    sub.begin(np.zeros(d), np.ones(d, np.float32), np.ones(d, np.float32))
+    assert sub.substituted == ("x1",) and sub.escalated is None
+    sub.flag(["v2"])
+    assert "v2" in sub.escalated
+    sub.reset()
+    assert sub.escalated is None and not sub.active.any()

@@ -76,6 +76,9 @@ class SubstitutionConfig:
     gyro and the gravity direction)."""
     use_staleness: bool = True
     """Flag frozen channels with the calibration's staleness statistics (on the raw readings)."""
+    escalate_unsubstitutable: bool = True
+    """A flagged sensor channel whose role is not in ``roles`` (say the IMU, when the model cannot
+    predict it open loop) escalates at once: substituting the rest would not remove the fault."""
     settle_s: float = 0.2
     """Channels the model gates name are taken during this long after a substitution starts;
     later only frozen channels and readings outside the envelope are added: with some inputs
@@ -131,6 +134,7 @@ class ChannelSubstitution:
         if self.lo.shape != (d,) or self.hi.shape != (d,) or not (self.lo <= self.hi).all():
             raise ConfigError(f"envelope lo/hi must be (D,) = ({d},) with lo <= hi")
         self.allowed = np.array([c.role in cfg.roles for c in schema.channels])
+        self._sensor = np.array([c.role in SENSOR_ROLES for c in schema.channels])
         # clearly outside: 5 % of the width beyond a limit (noise at a joint stop is not evidence)
         pad = 0.05 * (self.hi - self.lo)
         self._lo_far, self._hi_far = self.lo - pad, self.hi + pad
@@ -194,12 +198,15 @@ class ChannelSubstitution:
             self.guard.reset()
 
     def flag(self, channels) -> None:
-        """Substitute ``channels`` (names or indices) from the next :meth:`begin` on."""
+        """Substitute ``channels`` (names or indices) from the next :meth:`begin` on. A sensor
+        channel whose role is not substitutable escalates (``escalate_unsubstitutable``)."""
         for c in channels:
             j = self.dim_names.index(c) if isinstance(c, str) else int(c)
             if self.allowed[j]:
                 for k in self.siblings[j]:
                     self._pending[k] = True
+            elif self._sensor[j] and self.escalated is None and self.config.escalate_unsubstitutable:
+                self.escalated = f"{self.dim_names[j]} is faulty and not substitutable"
 
     def observe(self, verdict) -> None:
         """Take the channels the monitor named in ``verdict`` (its ``triggered`` names): all of
