@@ -21,10 +21,10 @@ from rapt.monitor.substitute import (
 @pytest.fixture(scope="module")
 def ckpt():
     """A small forward-dynamics monitor of the synthetic oscillators (trained in ~10 s)."""
-    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.data import split_episodes
     from rapt.data.synthetic import generate_oscillators
     from rapt.model import preset
+    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.train.config import TrainConfig
     from rapt.train.trainer import train_model
 
