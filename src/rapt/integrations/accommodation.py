@@ -28,13 +28,10 @@ ONSET_BEFORE_S = 0.2
 def physical_checks(obs: np.ndarray, schema: ChannelSchema, actions: np.ndarray | None,
                     action_names: list[str] | None, dt: float, detection: int,
                     onset: int) -> dict[str, Any]:  # fmt: skip
-    """The physical consistency checks over a log (adapter: the one place that imports them)."""
-    try:  # the checks find their channels by role in the schema
-        from rapt.explain.physical import physical_checks as by_role
-    except ImportError:  # a tree from before the checks had their own module: by name
-        from rapt.explain.evidence import physical_checks as by_name
+    """The physical consistency checks over a log (adapter: the one place that imports them;
+    they find their channels by role in ``schema``)."""
+    from rapt.explain.physical import physical_checks as by_role
 
-        return by_name(obs, schema.names, actions, action_names, dt, detection, onset)
     return by_role(obs, schema, actions, action_names, dt, detection, onset)
 
 
