@@ -128,6 +128,8 @@ class MonitorInTheLoop:
                     self.first_substitution = info.t
                     if self.mode is None:
                         self.mode = "substitute"
+                        if self.response == "auto":
+                            self.cause = ("sensor", ["a channel is frozen (staleness guard)"])
                 action = self.sim.policy.act(self._policy_input(info.policy_obs, obs)[None])
                 changed = True
             if self.sub.escalated and self.escalation_step is None:
