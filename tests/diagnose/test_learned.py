@@ -248,3 +248,21 @@ def test_risk_profile_keys_are_the_features_keys():
     prof = risk_profile(r, 80, 0.02)
     assert tuple(prof) == RISK_KEYS
     assert prof["before_max"] < 1.0 <= prof["after_1s_mean"] and prof["log_after_s"] == 1.6
+
+
+def test_library_split_from_a_monitor_keeps_detections_and_evidence(dynamics_ckpt, tmp_path):
+    """build_split on faulted episodes: only detections at or after the onset, each row with its
+    fault and detection, and features recomputed from the stored evidence are the same."""
+    from rapt.data.synthetic import generate_oscillators
+    from rapt.diagnose.library import build_split, library_info, refeaturize
+
+    src = tmp_path / "faults.npz"
+    generate_oscillators(4, 10.0, "all", seed=4).save(src)
+    s = build_split(tmp_path / "lib", "tiny", dynamics_ckpt, [src])
+    counts = library_info(tmp_path / "lib")["tiny"]["counts"]
+    assert counts["detected_after_onset"] == len(s) >= 1
+    assert all(r["detection"] >= r["onset"] for r in s.rows)
+    assert s.X.shape == (len(s), len(s.feature_names))
+    again = refeaturize(tmp_path / "lib", "tiny")
+    np.testing.assert_array_equal(np.isnan(again.X), np.isnan(s.X))
+    np.testing.assert_allclose(np.nan_to_num(again.X), np.nan_to_num(s.X), rtol=1e-5)

@@ -8,6 +8,8 @@ A library is a directory of splits. Each split is built from one or more episode
       <split>.features.npz    X (N, F) float32, feature_names, labels (taxonomy keys)
       <split>.episodes.jsonl  per row: source file, episode index, fault, onset, detection step,
                               the recorded fault parameters (for held-out variants; never features)
+      <split>.evidence.jsonl.gz  the evidence package of each row, so that new features can be
+                              computed (:func:`refeaturize`) without recomputing the saliency
 
 Only episodes the monitor detects at or after the fault onset enter (the alarm a diagnosis would
 be asked to explain); the others are counted in ``library.json``. Labels come from the recorded
@@ -16,6 +18,7 @@ fault category (:data:`rapt.diagnose.taxonomy.SIM_FAULT_TO_CAUSE`).
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 import time
@@ -65,10 +68,11 @@ def episode_rows(
     channels: ChannelSchema | None = None,
     cfg: SaliencyConfig | None = None,
     progress: Callable[[str], None] | None = None,
-) -> tuple[list[dict[str, float]], list[dict[str, Any]], dict[str, int]]:
-    """Features and row records of the detected faulted episodes of one file, plus counts."""
+) -> tuple[list[dict[str, float]], list[dict[str, Any]], dict[str, int], list[dict[str, Any]]]:
+    """Features, row records and evidence packages of the detected faulted episodes of one
+    file, plus counts."""
     cfg = cfg or LIBRARY_SALIENCY
-    feats, rows = [], []
+    feats, rows, evidences = [], [], []
     counts = {"faulted": 0, "detected_after_onset": 0, "alarm_before_onset": 0, "missed": 0}
     for i in range(len(episodes)):
         ep = episodes[i]
@@ -87,6 +91,7 @@ def episode_rows(
         ev = build_evidence(ckpt, episodes, i, cfg=cfg, keyframe=False, channels=channels,
                             detection=det)  # fmt: skip
         feats.append(evidence_features(ev))
+        evidences.append(ev)
         meta = ep.meta or {}
         rows.append({
             "source": str(episodes.source), "index": i, "fault": ep.fault, "label": want,
@@ -95,7 +100,7 @@ def episode_rows(
         })  # fmt: skip
         if progress is not None:
             progress(f"{episodes.source}[{i}] {ep.fault} -> detected at {det['step']}")
-    return feats, rows, counts
+    return feats, rows, counts, evidences
 
 
 def build_split(
@@ -110,11 +115,12 @@ def build_split(
     """Build (or rebuild) ``split`` of ``library`` from episode files and write it."""
     out = Path(library)
     out.mkdir(parents=True, exist_ok=True)
-    feats, rows, counts, t0 = [], [], {}, time.time()
+    feats, rows, evidences, counts, t0 = [], [], [], {}, time.time()
     for src in sources:
-        f, r, c = episode_rows(ckpt, Episodes.load(src), channels, cfg, progress)
+        f, r, c, e = episode_rows(ckpt, Episodes.load(src), channels, cfg, progress)
         feats += f
         rows += r
+        evidences += e
         counts = {k: counts.get(k, 0) + v for k, v in c.items()}
     names = list(feats[0]) if feats else []
     X = np.array([[row.get(n, np.nan) for n in names] for row in feats], np.float32)
@@ -124,7 +130,43 @@ def build_split(
         "seconds": round(time.time() - t0, 1), "saliency": asdict(cfg or LIBRARY_SALIENCY),
         "monitor_dims": len(ckpt.dim_names),
     })  # fmt: skip
+    with gzip.open(out / f"{split}.evidence.jsonl.gz", "wt") as fh:
+        for ev in evidences:
+            fh.write(json.dumps(_jsonable(ev)) + "\n")
     return split_rows
+
+
+def refeaturize(library: str | os.PathLike, split: str) -> Split:
+    """Recompute a split's features from its stored evidence (after the features changed)."""
+    p = Path(library) / f"{split}.evidence.jsonl.gz"
+    if not p.exists():
+        raise DataError(f"{p}: no stored evidence for split {split!r}; rebuild it with "
+                        "'rapt diagnose library'")  # fmt: skip
+    with gzip.open(p, "rt") as fh:
+        feats = [evidence_features(json.loads(line)) for line in fh if line.strip()]
+    old = load_split(library, split)
+    names = list(feats[0]) if feats else []
+    X = np.array([[f.get(n, np.nan) for n in names] for f in feats], np.float32)
+    new = Split(X.reshape(len(feats), len(names)), names, old.labels, old.rows)
+    info_file = Path(library) / f"{split}.split.json"
+    info = json.loads(info_file.read_text()) if info_file.exists() else None
+    save_split(library, split, new, info)
+    return new
+
+
+def _jsonable(x: Any) -> Any:
+    """The evidence with numpy scalars as Python numbers (non-finite as None)."""
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return float(x) if np.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    return x
 
 
 def save_split(library: str | os.PathLike, name: str, split: Split,
