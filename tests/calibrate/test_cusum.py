@@ -14,7 +14,7 @@ def _params(k: float, h: float, d: int = 1) -> RuleParams:
     inf = np.full(d, np.inf)
     return RuleParams(
         local_base=np.zeros(d), local_den=np.full(d, 100.0), global_base=0.0, global_den=math.inf,
-        range_centre=np.zeros(d), range_half=inf, cusum_ref=np.r_[np.full(d, k), 1e9], cusum_h=h,
+        range_centre=np.zeros(d), range_half=inf, cusum_ref=np.r_[np.full(d, k), 1e9], cusum_h=np.full(d + 1, h),
         warmup=0, k=1, n=1, latch=False,
     )  # fmt: skip
 

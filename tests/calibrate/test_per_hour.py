@@ -95,5 +95,5 @@ def test_adaptation_stops_a_noisier_deployment_from_alarming(dynamics_ckpt, nomi
     adapted, cal = adapt_checkpoint(ckpt, noisy(generate_oscillators(60, 10.0, seed=12), 1))
     assert cal.report["adaptation"]["inflated_dims"] > 0
     after = _events_per_hour(adapted.require_calibration(), Scorer(adapted).score_episodes(fresh))
-    assert before > 10.0
-    assert after <= max(3.0, cal.report["per_hour_upper_bound"])
+    assert before > 5.0  # promised 1/h
+    assert after <= max(3.0, cal.report["per_hour_upper_bound"]) and after < before / 3

@@ -100,9 +100,9 @@ def model_and_gates(levels: dict[str, int], preset_name: str, obs_dim: int, acti
 
 def run_one(task: dict[str, Any]) -> dict[str, Any]:
     """Train, calibrate and evaluate one (row, seed); a pure function of its arguments."""
-    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.data import Episodes
     from rapt.evaluate.report import evaluate
+    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.train.config import TrainConfig
     from rapt.train.trainer import train_model
 

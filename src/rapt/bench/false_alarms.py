@@ -57,6 +57,8 @@ class StudyConfig:
     max_updates: int = 2000
     target_per_hour: float = 0.1
     workers: int = 2
+    protocol_b: bool = True
+    """Also deploy on the shifted domain (velocity task)."""
 
 
 def plans(cfg: StudyConfig, split: str) -> dict[str, dict[str, Any]]:
@@ -175,7 +177,9 @@ def run_study(out: Path, cfg: StudyConfig, split: str = "dev", log=print) -> dic
     cache = out / "data"
     t0 = time.time()
     dev = plans(cfg, "dev")
-    sets = {k: load_set(k, p, cache, cfg.workers, log) for k, p in plans(cfg, split).items()}
+    wanted = {k: p for k, p in plans(cfg, split).items()
+              if cfg.protocol_b or not k.startswith("shifted")}  # fmt: skip
+    sets = {k: load_set(k, p, cache, cfg.workers, log) for k, p in wanted.items()}
     calib = load_set("calib", dev["calib"], cache, cfg.workers, log)
     ck_dir = out / f"checkpoint_{cfg.preset}"
     if ck_dir.exists():
@@ -197,11 +201,13 @@ def run_study(out: Path, cfg: StudyConfig, split: str = "dev", log=print) -> dic
     for name, (gc, declared) in VARIANTS.items():
         log(f"variant {name}")
         result["variants"][name] = run_variant(ckpt, calib, scored, gc, declared, cfg.target_per_hour)
-    gc, declared = VARIANTS[DEFAULT_VARIANT]
-    ckpt_default, _ = calibrate_checkpoint(ckpt, calib, replace(gc, target_per_hour=cfg.target_per_hour),
-                                           declared_envelope=declared)  # fmt: skip
-    log("protocol B")
-    result["protocol_b"] = protocol_b(ckpt_default, sets, traces_of)
+    if cfg.protocol_b:
+        gc, declared = VARIANTS[DEFAULT_VARIANT]
+        ckpt_default, _ = calibrate_checkpoint(
+            ckpt, calib, replace(gc, target_per_hour=cfg.target_per_hour), declared_envelope=declared
+        )
+        log("protocol B")
+        result["protocol_b"] = protocol_b(ckpt_default, sets, traces_of)
     result["seconds"] = time.time() - t0
     (out / f"results_{split}.json").write_text(json.dumps(result, indent=2, default=_jsonable))
     (out / f"results_{split}.md").write_text(render(result))
@@ -251,6 +257,8 @@ def render(result: dict[str, Any]) -> str:
               "| fault | episodes | caught |", "|---|---:|---:|"]  # fmt: skip
     for k, r in result["variants"][DEFAULT_VARIANT]["faulted"]["per_fault_caught"].items():
         lines.append(f"| {k} | {r['episodes']} | {r['caught']:.2f} |")
+    if "protocol_b" not in result:
+        return "\n".join(lines) + "\n"
     lines += ["", "### Protocol B: the shifted domain", "",
               "| calibration | nominal h | false alarms | per h (95 % bound) | caught, all faulted "
               "| caught, survived |", "|---|---:|---:|---:|---:|---:|"]  # fmt: skip

@@ -13,7 +13,8 @@ so the well-measured simulation tails (and their per-hour operating point) apply
 scores. Inflation only (``c >= 1``, and with ``c == 1`` a non-negative offset): adaptation never
 makes a dimension more sensitive than the validated simulation calibration. The map folds into
 the gate parameters (base ``a + c * base``, span ``c * span``), so no runtime changes. Observed
-range bounds are widened to the union with the deployment range; declared limits stay.
+range bounds are widened to the union with the deployment range (with a margin of 30 % of its
+width on each side, since minutes of data visit less of the range); declared limits stay.
 """
 
 from __future__ import annotations
@@ -23,9 +24,13 @@ from typing import Any
 
 import numpy as np
 
-from rapt.calibrate.gates import Calibration, Trace, _scored_steps
+from rapt.calibrate.gates import Calibration, Trace, _scored_steps, range_bounds
 from rapt.calibrate.per_hour import UPPER_Q
 from rapt.errors import NotFittedError
+
+ADAPT_RANGE_MARGIN = 0.3
+"""Margin (fraction of the width, each side) on the observed deployment range that adaptation adds
+to the observed-range bounds."""
 
 
 def _affine(dep: np.ndarray, sim_q: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -55,8 +60,12 @@ def adapt_calibration(calib: Calibration, traces: list[Trace], dt: float = 0.02)
     g_base = float(ga[0] + gc[0] * calib.global_base)
     g_thr = g_base + float(gc[0]) * (calib.global_thr - calib.global_base)
     declared = np.asarray(rep.get("range_declared_mask", np.zeros(len(base))), bool)
-    lo = np.where(declared, calib.range_lo, np.minimum(calib.range_lo, obs.min(axis=0)))
-    hi = np.where(declared, calib.range_hi, np.maximum(calib.range_hi, obs.max(axis=0)))
+    cfg = calib.config
+    # minutes of data visit less of the range than an hour of simulation: a wider margin
+    margin = max(ADAPT_RANGE_MARGIN, cfg.range_margin)
+    d_lo, d_hi = range_bounds(obs, margin, cfg.range_min_width)
+    lo = np.where(declared, calib.range_lo, np.minimum(calib.range_lo, d_lo))
+    hi = np.where(declared, calib.range_hi, np.maximum(calib.range_hi, d_hi))
     report: dict[str, Any] = dict(rep)
     report["adaptation"] = {
         "steps": int(scores.shape[0]),

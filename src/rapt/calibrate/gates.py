@@ -57,6 +57,8 @@ class GateConfig:
     """Fraction of the per-hour budget given to the CUSUM (the rest to the single-step gates)."""
     cusum_drift: float = 0.5
     """CUSUM allowance above the nominal mean of each channel's capped risk, in its std."""
+    cusum_floor: float = 0.5
+    """Smallest per-channel CUSUM unit (a channel that never accumulates in calibration)."""
     tail_p: float = 1e-5
     """Per-step exceedance probability at which each dimension's tail threshold is placed before
     the common scale is fitted (equalises the dimensions)."""
@@ -77,6 +79,10 @@ class GateConfig:
     """Include the range gate on raw observations (the paper's hybrid detector)."""
     range_margin: float = 0.1
     """Fraction of each observed range added on both sides (channels without a declared envelope)."""
+    declared_margin: float = 0.1
+    """Fraction of a declared envelope's width added on both sides (sensor noise, limit compliance)."""
+    range_share: float = 0.2
+    """``per_hour`` mode: fraction of the per-hour budget given to the observed-range gate."""
     range_min_width: float = 0.05
     """Smallest observed range width in physical units (for dimensions constant in calibration)."""
     warmup_steps: int = 5
@@ -102,8 +108,14 @@ class GateConfig:
                 f"target_per_hour={self.target_per_hour}; give a positive rate, e.g. 0.1 "
                 "(one false alarm in 10 hours)"
             )
-        if not 0.0 < self.cusum_share < 1.0:
-            raise ConfigError(f"cusum_share={self.cusum_share}; must be in (0, 1), e.g. 0.5")
+        if not 0.0 < self.cusum_share < 1.0 or not 0.0 < self.range_share < 1.0 or \
+                self.cusum_share + self.range_share >= 1.0:
+            raise ConfigError(
+                f"cusum_share={self.cusum_share}, range_share={self.range_share}; each in (0, 1) "
+                "and together below 1 (the rest goes to the single-step model gates)"
+            )
+        if self.declared_margin < 0:
+            raise ConfigError(f"declared_margin={self.declared_margin}; must be >= 0")
         if not 0.0 < self.tail_p < 0.01:
             raise ConfigError(f"tail_p={self.tail_p}; must be in (0, 0.01), e.g. 1e-5")
         if not 0.5 <= self.tail_quantile < 1.0:
@@ -152,8 +164,8 @@ class Calibration:
     ``per_hour`` calibrations set 1: a declared envelope is a physical limit."""
     cusum_ref: np.ndarray | None = None
     """(D+1,) CUSUM allowance per channel and for the global channel; None: no CUSUM gate."""
-    cusum_h: float = math.inf
-    """CUSUM decision interval (inf: no CUSUM gate)."""
+    cusum_h: np.ndarray | float = math.inf
+    """(D+1,) CUSUM decision interval per channel, global last (inf: no CUSUM gate)."""
 
     # ------------------------------------------------------------------ the rule's parameters
     def rule(self) -> RuleParams:
@@ -163,7 +175,9 @@ class Calibration:
         den = np.maximum(self.local_thr - self.local_base, 1e-12) * self.risk_scale
         rscale = self.risk_scale if self.range_scale is None else self.range_scale
         half = 0.5 * (self.range_hi - self.range_lo) * rscale
-        use_cusum = self.cusum_ref is not None and math.isfinite(self.cusum_h)
+        d = len(self.dim_names)
+        h = np.broadcast_to(np.asarray(self.cusum_h, np.float64), (d + 1,)).copy()
+        use_cusum = self.cusum_ref is not None and bool(np.isfinite(h).all())
         return RuleParams(
             local_base=np.asarray(self.local_base, np.float64),
             local_den=np.asarray(den if cfg.use_local else inf, np.float64),
@@ -172,7 +186,7 @@ class Calibration:
             range_centre=0.5 * (self.range_hi + self.range_lo),
             range_half=np.asarray(half if cfg.use_range else inf, np.float64),
             cusum_ref=np.asarray(self.cusum_ref if use_cusum else np.zeros(len(inf) + 1), np.float64),
-            cusum_h=float(self.cusum_h) if use_cusum else math.inf,
+            cusum_h=h if use_cusum else np.full(d + 1, np.inf),
             warmup=int(cfg.warmup_steps),
             k=int(cfg.persistence_k),
             n=int(cfg.persistence_n),
@@ -187,19 +201,21 @@ class Calibration:
         rng = np.abs(obs - p.range_centre) / p.range_half
         return local, glob, rng
 
-    def stream(self, traces: list[Trace], latch: bool = False) -> list[dict[str, np.ndarray]]:
+    def stream(self, traces: list[Trace], latch: bool = False,
+               cusum_sums: bool = False) -> list[dict[str, np.ndarray]]:
         """Run the streaming rule over whole episodes, as the monitor would from a reset.
 
         Returns one dict per episode with (T,) arrays ``risk`` (after persistence) and the
         per-gate ``local``, ``global``, ``range``, ``cusum``. All episodes step together (padded),
         so this costs T vectorised steps, not T x episodes. ``latch`` False (default) reports the
-        unlatched risk, from which alarm events are counted.
+        unlatched risk, from which alarm events are counted. ``cusum_sums`` adds the raw CUSUM
+        sums per channel, ``cusum_sums`` (T, D+1).
         """
         if not traces:
             return []
         if len(traces) > _STREAM_BATCH:  # bounded memory: (batch, T, D) float64 at a time
             return [r for i in range(0, len(traces), _STREAM_BATCH)
-                    for r in self.stream(traces[i : i + _STREAM_BATCH], latch)]  # fmt: skip
+                    for r in self.stream(traces[i : i + _STREAM_BATCH], latch, cusum_sums)]  # fmt: skip
         p = self.rule()
         if not latch and p.latch:
             from dataclasses import replace
@@ -216,11 +232,15 @@ class Calibration:
         va[:, : p.warmup] = False
         state = RuleState.zeros(n_ep, p)
         out = {k: np.zeros((n_ep, t_max)) for k in ("risk", *GATES)}
+        if cusum_sums:
+            out["cusum_sums"] = np.zeros((n_ep, t_max, d + 1))
         bad = np.zeros(n_ep, bool)
         for t in range(t_max):
             dec = decide(p, state, sc[:, t], ob[:, t], va[:, t], bad, np.full(n_ep, t))
             out["risk"][:, t], out["local"][:, t], out["global"][:, t] = dec.risk, dec.local, dec.global_
             out["range"][:, t], out["cusum"][:, t] = dec.range_, dec.cusum
+            if cusum_sums:
+                out["cusum_sums"][:, t] = state.cusum
         return [{k: v[i, : lengths[i]] for k, v in out.items()} for i in range(n_ep)]
 
     def episode_risk(self, scores: np.ndarray, obs: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -243,7 +263,8 @@ class Calibration:
             "risk_scale": self.risk_scale,
             "range_scale": self.range_scale,
             "cusum_ref": None if self.cusum_ref is None else self.cusum_ref.tolist(),
-            "cusum_h": self.cusum_h if math.isfinite(self.cusum_h) else None,
+            "cusum_h": (np.asarray(self.cusum_h, float).tolist()
+                        if np.isfinite(np.asarray(self.cusum_h, float)).all() else None),
             "report": self.report,
             "staleness": self.staleness,
         }
@@ -273,7 +294,7 @@ class Calibration:
                 staleness=d.get("staleness"),
                 range_scale=None if d.get("range_scale") is None else float(d["range_scale"]),
                 cusum_ref=None if d.get("cusum_ref") is None else arr("cusum_ref"),
-                cusum_h=math.inf if d.get("cusum_h") is None else float(d["cusum_h"]),
+                cusum_h=math.inf if d.get("cusum_h") is None else arr("cusum_h"),
             )
         except KeyError as exc:
             raise ConfigError(f"{where}: missing key {exc}; re-run 'rapt calibrate'") from exc
@@ -313,11 +334,13 @@ def range_bounds(
     range_margin: float = 0.1,
     range_min_width: float = 0.05,
     envelope: tuple[np.ndarray, np.ndarray] | None = None,
+    declared_margin: float = 0.1,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Range-gate bounds (lo, hi), each (D,) float64.
 
-    Where ``envelope`` (declared (lo, hi), NaN where undeclared) gives a limit, it is used as it
-    is. Elsewhere, from nominal raw observations (N, D): the per-dimension [min, max] widened by
+    Where ``envelope`` (declared (lo, hi), NaN where undeclared) gives a limit, it is widened by
+    ``declared_margin`` times its width on each side: a measured joint angle passes its limit by
+    the sensor noise and the limit's compliance, which is no fault. Elsewhere, from nominal raw observations (N, D): the per-dimension [min, max] widened by
     ``range_margin`` times the range on each side, the range first floored at ``range_min_width``
     (physical units) so a dimension that was constant during calibration does not alarm on tiny
     changes.
@@ -331,7 +354,8 @@ def range_bounds(
     if envelope is not None:
         d_lo, d_hi = (np.asarray(e, np.float64) for e in envelope)
         declared = np.isfinite(d_lo) & np.isfinite(d_hi)
-        lo, hi = np.where(declared, d_lo, lo), np.where(declared, d_hi, hi)
+        pad = declared_margin * np.where(declared, d_hi - d_lo, 0.0)
+        lo, hi = np.where(declared, d_lo - pad, lo), np.where(declared, d_hi + pad, hi)
     return lo, hi
 
 
@@ -371,7 +395,8 @@ def fit_calibration(
     mean = scores.mean(axis=1)
     g_tau, g_sigma, g_base = float(mean.max()), float(mean.std()), float(np.median(mean))
     eps = 1e-6
-    range_lo, range_hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope)
+    range_lo, range_hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope,
+                                      cfg.declared_margin)  # fmt: skip
     calib = Calibration(
         config=cfg,
         dim_names=list(dim_names),

@@ -9,18 +9,20 @@ Steps, on the nominal calibration episodes (warm-up steps excluded):
 2. **CUSUM allowance.** Per channel, ``ref = mean + cusum_drift * std`` of the capped nominal
    risk ``min(local, 1)``: under nominal operation the sums drift down to 0; a persistent excess
    of about ``cusum_drift`` standard deviations accumulates.
-3. **Operating point from the block maxima.** The streamed, k-of-n persisted single-step risk
-   (local, global and the observed-range part of the range gate) and, separately, the CUSUM
-   statistic are cut into blocks of ``block_s`` seconds. The tail of each one's block maxima is
-   fitted, and its boundary put where the predicted rate of blocks that cross it equals its
-   share of ``target_per_hour``. This accounts for the number of dimensions, their correlation,
-   the control rate and the persistence rule without a union bound over dimensions.
+3. **Operating point from the block maxima.** Three statistics are streamed over the calibration
+   episodes with the k-of-n rule: the single-step model risk (local and global), the range risk of
+   the channels without a declared envelope, and the CUSUM. Each is cut into blocks of
+   ``block_s`` seconds, the tail of its block maxima is fitted, and its boundary put where the
+   predicted rate of blocks that cross it equals its share of ``target_per_hour``
+   (``range_share``, ``cusum_share``, the rest for the model gates). This accounts for the number
+   of dimensions, their correlation, the control rate and the persistence rule without a union
+   bound over dimensions; the union bound is only over the three gates.
 4. **Check on held-out nominal episodes.** The alarm events (alarms closer than
    ``event_gap_s`` merged) per hour with an exact Poisson upper bound, and predicted against
    observed block exceedances at several levels (the tail model's own validation).
 
-Channels with a declared envelope keep it as a hard range limit (scale 1); the range gate of the
-others uses the observed range, widened by the single-step scale when it exceeds 1.
+Channels with a declared envelope keep it (widened by ``declared_margin``) as a hard limit; the
+others use the observed range, widened by its own tail fit, never narrowed.
 """
 
 from __future__ import annotations
@@ -83,25 +85,34 @@ def fit_per_hour(
             f"(e.g. {fallbacks[0]}: {fits[dim_names.index(fallbacks[0])].fallback})"
         )
     declared = declared_mask(envelope, d)
-    lo, hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope)
+    lo, hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope, cfg.declared_margin)
     calib = Calibration(
         config=cfg, dim_names=list(dim_names), local_thr=thr, local_base=base,
         global_thr=float(g_thr), global_base=g_base, range_lo=lo, range_hi=hi,
         risk_scale=1.0, range_scale=1.0,
     )  # fmt: skip
-    # 3. operating points from block maxima (the CUSUM's after its allowance, step 2) of the streamed traces
+    # 3. operating points from block maxima of the streamed traces: the single-step model gates,
+    # the observed-range gate and the CUSUM (after its allowance, step 2) each get a share
     hours = sum(len(t[0]) for t in traces) * dt / 3600.0
     block = max(1, int(round(cfg.block_s / dt)))
-    share = cfg.cusum_share if cfg.use_cusum else 0.0
-    single_rate = cfg.target_per_hour * (1.0 - share)
-    # single-step statistic: the model gates and the observed-range part of the range gate
-    single = [r["risk"] for r in _without_range(calib, declared).stream(traces)]
+    c_share = cfg.cusum_share if cfg.use_cusum else 0.0
+    observed = ~declared if cfg.use_range else np.zeros(d, bool)
+    r_share = cfg.range_share if observed.any() else 0.0
+    single_rate = cfg.target_per_hour * (1.0 - c_share - r_share)
+    single = [r["risk"] for r in _without_range(calib, np.ones(d, bool)).stream(traces)]
     s_scale, s_fit, s_note = _operating_point(single, block, dt, single_rate)
     notes += s_note
     calib.risk_scale = s_scale
-    # observed-range channels widen with the scale (never narrower than observed); declared stay
-    widen = np.where(declared, 1.0, max(1.0, s_scale))
-    centre, half = 0.5 * (hi + lo), 0.5 * (hi - lo) * widen
+    r_scale, r_fit = 1.0, None
+    if r_share > 0:
+        # the observed-range gate alone: model gates far away, declared channels left out
+        probe = replace(_without_range(calib, ~observed), local_thr=base + _FAR,
+                        global_thr=g_base + _FAR, risk_scale=1.0)  # fmt: skip
+        r_stat = [r["risk"] for r in probe.stream(traces)]
+        r_scale, r_fit, r_note = _operating_point(r_stat, block, dt, cfg.target_per_hour * r_share)
+        notes += [f"range: {n}" for n in r_note]
+        r_scale = max(1.0, r_scale)  # never narrower than the observed range and its margin
+    centre, half = 0.5 * (hi + lo), 0.5 * (hi - lo) * np.where(observed, r_scale, 1.0)
     calib.range_lo, calib.range_hi = centre - half, centre + half
     cusum_fit = None
     if cfg.use_cusum:
@@ -109,14 +120,17 @@ def fit_per_hour(
         local, glob, _ = calib.risks(scores, np.zeros_like(scores))
         capped = np.minimum(np.concatenate([local, glob[:, None]], axis=1), 1.0)
         ref = capped.mean(axis=0) + cfg.cusum_drift * capped.std(axis=0)
-        calib.cusum_ref, calib.cusum_h = ref, 1.0
-        # with h = 1 the CUSUM gate's risk is the raw statistic
-        c_stat = [r["cusum"] for r in calib.stream(traces)]
-        c_stat = [_persist(c, cfg) for c in c_stat]
-        h, cusum_fit, c_note = _operating_point(c_stat, block, dt, cfg.target_per_hour * share)
+        calib.cusum_ref, calib.cusum_h = ref, np.ones(d + 1)
+        # each channel's sums scaled by a high quantile of its own block maxima (so a channel
+        # that drifts in nominal operation does not set the boundary of all the others), then
+        # one common factor from the tail of the scaled statistic's block maxima
+        sums = [r["cusum_sums"] for r in calib.stream(traces, cusum_sums=True)]
+        ch_max = np.concatenate([_block_maxima_2d(c, block) for c in sums])
+        unit = np.maximum(np.quantile(ch_max, 0.99, axis=0), cfg.cusum_floor)
+        c_stat = [_persist((c / unit).max(axis=1), cfg) for c in sums]
+        h, cusum_fit, c_note = _operating_point(c_stat, block, dt, cfg.target_per_hour * c_share)
         notes += [f"CUSUM: {n}" for n in c_note]
-        # floor: a CUSUM never fills faster than one full single-step excess beyond its allowance
-        calib.cusum_h = max(h, 1.0)
+        calib.cusum_h = max(h, 1.0) * unit
     calib.report = {
         "mode": "per_hour",
         "target_per_hour": cfg.target_per_hour,
@@ -135,14 +149,16 @@ def fit_per_hour(
         "global_tail": g_fit.to_dict(),
         "single_step_scale": s_scale,
         "single_step_tail": s_fit,
-        "cusum_h": calib.cusum_h if cfg.use_cusum else None,
+        "range_scale": r_scale,
+        "range_tail": r_fit,
+        "cusum_h": np.asarray(calib.cusum_h).tolist() if cfg.use_cusum else None,
         "cusum_tail": cusum_fit,
         "range_declared": int(declared.sum()),
         "range_declared_mask": declared.astype(int).tolist(),
         "hours_needed": exposure_needed(cfg.target_per_hour, cfg.confidence),
         "notes": notes,
     }
-    if hours < 1.0 / max(single_rate, 1e-12) * 0.01:
+    if hours < 0.02 / cfg.target_per_hour:
         calib.report["warning"] = _too_short(hours, cfg)
     if holdout:
         holdout, h_skipped = _finite_traces(holdout)
@@ -203,14 +219,13 @@ def _without_range(calib: Calibration, mask: np.ndarray) -> Calibration:
     """A copy whose range gate ignores the channels in ``mask`` and has no CUSUM."""
     lo = np.where(mask, -_FAR, calib.range_lo)
     hi = np.where(mask, _FAR, calib.range_hi)
-    return replace(calib, range_lo=lo, range_hi=hi, cusum_ref=None, cusum_h=math.inf)
+    return replace(calib, range_lo=lo, range_hi=hi, cusum_ref=None, cusum_h=math.inf)  # no CUSUM
 
 
 def _single(calib: Calibration, traces: list[Trace]) -> list[np.ndarray]:
-    """The single-step statistic on the scale its tail was fitted on (declared ranges and the
-    CUSUM left out, the model gates' scale undone)."""
-    declared = np.asarray(calib.report.get("range_declared_mask", np.zeros(len(calib.dim_names))), bool)
-    probe = _without_range(calib, declared)
+    """The single-step model statistic on the scale its tail was fitted on (range gate and CUSUM
+    left out, the model gates' scale undone)."""
+    probe = _without_range(calib, np.ones(len(calib.dim_names), bool))
     return [r["risk"] * calib.risk_scale for r in probe.stream(traces)]
 
 
@@ -246,6 +261,14 @@ def _block_maxima(x: np.ndarray, block: int) -> np.ndarray:
     k = max(1, n // block)
     edges = np.linspace(0, n, k + 1).astype(int)
     return np.maximum.reduceat(np.where(np.isfinite(x), x, -np.inf), edges[:-1])
+
+
+def _block_maxima_2d(x: np.ndarray, block: int) -> np.ndarray:
+    """Per-column block maxima of (T, C): (n_blocks, C)."""
+    n = x.shape[0]
+    k = max(1, n // block)
+    edges = np.linspace(0, n, k + 1).astype(int)
+    return np.maximum.reduceat(x, edges[:-1], axis=0)
 
 
 def _persist(x: np.ndarray, cfg: GateConfig) -> np.ndarray:

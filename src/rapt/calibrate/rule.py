@@ -18,7 +18,7 @@ Per stream and step, with every scale already folded into the parameters::
     range_i  = |obs_i - range_centre_i| / range_half_i           (always; 0 when off)
     c_i     <- max(0, c_i + min(local_i, 1) - cusum_ref_i)       (valid steps; i = 0..D-1)
     c_D     <- max(0, c_D + min(global, 1) - cusum_ref_D)        (the global channel)
-    cusum    = max_i c_i / cusum_h                                (0 when off)
+    cusum    = max_i c_i / cusum_h_i                              (0 when off)
     risk     = max(max_i local_i, global, max_i range_i, cusum)
     risk     = k-th largest risk of the last n steps              (k-of-n persistence)
     alarm    = risk > 1  or  bad input  or  latched
@@ -53,8 +53,8 @@ class RuleParams:
     """Half-width of the range gate's interval, times its scale (inf: range gate off)."""
     cusum_ref: np.ndarray
     """(D+1,) the CUSUM's reference (allowance) per channel, then for the global channel."""
-    cusum_h: float
-    """The CUSUM decision interval (inf: CUSUM off)."""
+    cusum_h: np.ndarray
+    """(D+1,) the CUSUM decision interval per channel, global last (inf: CUSUM off)."""
     warmup: int
     k: int
     n: int
@@ -62,7 +62,7 @@ class RuleParams:
 
     @property
     def use_cusum(self) -> bool:
-        return bool(np.isfinite(self.cusum_h))
+        return bool(np.isfinite(np.asarray(self.cusum_h, dtype=float)).all())
 
     @property
     def dim(self) -> int:
@@ -161,8 +161,8 @@ def decide(p: RuleParams, state: RuleState, scores, obs, valid, bad, t_before) -
         cg = _maximum(state.cusum[:, -1] + inc_g, zero)
         state.cusum[:, :-1] = where(valid[:, None], cl, state.cusum[:, :-1])
         state.cusum[:, -1] = where(valid, cg, state.cusum[:, -1])
-        c_dims = state.cusum[:, :-1] / p.cusum_h
-        c_max = _maximum(_amax(c_dims, 1), state.cusum[:, -1] / p.cusum_h)
+        c_dims = state.cusum[:, :-1] / p.cusum_h[:-1]
+        c_max = _maximum(_amax(c_dims, 1), state.cusum[:, -1] / p.cusum_h[-1])
         risk = _maximum(risk, c_max)
     if p.n > 1:  # k-of-n persistence: the k-th largest risk of the last n steps
         n_rows = risk.shape[0]

@@ -145,6 +145,11 @@ def false_alarms(
     target_per_hour: float = typer.Option(0.1, help="False alarms per hour to calibrate for."),
     workers: int = typer.Option(2, help="Simulation worker processes."),
     test_nominal: int = typer.Option(1800, help="Nominal test episodes of 20 s (1,800: 10 h)."),
+    test_faulted: int = typer.Option(400, help="Faulted test episodes of 20 s."),
+    calib: int = typer.Option(300, help="Nominal calibration episodes of 20 s."),
+    train: int = typer.Option(160, help="Nominal training episodes of 20 s."),
+    protocol_b: bool = typer.Option(True, "--protocol-b/--no-protocol-b",
+                                    help="Also deploy on the shifted domain."),
 ) -> None:
     """False alarms per hour on long nominal runs and the faults caught, per gate configuration,
     in simulation and on the shifted domain (Protocol B) after deployment adaptation."""
@@ -155,6 +160,7 @@ def false_alarms(
 
         raise ConfigError(f"--split {split!r}; choose dev or test")
     cfg = StudyConfig(task=task, preset=preset, target_per_hour=target_per_hour, workers=workers,
-                      test_nominal=test_nominal)  # fmt: skip
+                      test_nominal=test_nominal, test_faulted=test_faulted, calib=calib, train=train,
+                      protocol_b=protocol_b)  # fmt: skip
     result = run_study(out, cfg, split, log=console.print)
     console.print(f"written {out / f'results_{split}.md'} in {result['seconds']:.0f} s")

@@ -50,8 +50,8 @@ _FLOAT32 = np.dtype(np.float32)
  M_RANGE, M_LOCAL, M_CUSUM) = range(17)  # fmt: skip
 N_META = 17
 # cal (float64): the rule's parameters (rapt.calibrate.rule.RuleParams, every scale folded in):
-# scalars, then base (D), den (D), centre (D), half (D), cusum_ref (D+1)
-C_GBASE, C_GDEN, C_CUSUM_H = range(3)
+# scalars, then base (D), den (D), centre (D), half (D), cusum_ref (D+1), cusum_h (D+1)
+C_GBASE, C_GDEN, C_UNUSED = range(3)
 N_CAL = 3
 
 
@@ -393,12 +393,13 @@ def fused_step(xo, xa, wf, pf, meta, cal, h, pred_mu, pred_lv, has_pred, t, ring
     t[0] = t_before + 1
 
     # the decision rule, transcribed from rapt.calibrate.rule.decide (checked by the parity suite)
-    g_base, g_den, c_h = cal[C_GBASE], cal[C_GDEN], cal[C_CUSUM_H]
+    g_base, g_den = cal[C_GBASE], cal[C_GDEN]
     base = cal[N_CAL : N_CAL + d]
     den = cal[N_CAL + d : N_CAL + 2 * d]
     centre = cal[N_CAL + 2 * d : N_CAL + 3 * d]
     halfw = cal[N_CAL + 3 * d : N_CAL + 4 * d]
     cref = cal[N_CAL + 4 * d : N_CAL + 5 * d + 1]
+    c_h = cal[N_CAL + 5 * d + 1 : N_CAL + 6 * d + 2]
     use_cusum = meta[M_CUSUM]
     l_max = -np.inf
     r_max = -np.inf
@@ -411,7 +412,7 @@ def fused_step(xo, xa, wf, pf, meta, cal, h, pred_mu, pred_lv, has_pred, t, ring
         cg = cus[d] + min(glob, 1.0) - cref[d]
         cus[d] = cg if cg > 0.0 else 0.0
     if use_cusum:
-        c_max = cus[d] / c_h
+        c_max = cus[d] / c_h[d]
     n_fired = 0
     for i in range(d):
         loc = (np.float64(scores[i]) - base[i]) / den[i]
@@ -423,7 +424,7 @@ def fused_step(xo, xa, wf, pf, meta, cal, h, pred_mu, pred_lv, has_pred, t, ring
             if valid:
                 ci = cus[i] + min(loc, 1.0) - cref[i]
                 cus[i] = ci if ci > 0.0 else 0.0
-            cr = cus[i] / c_h
+            cr = cus[i] / c_h[i]
             c_max = max(c_max, cr)
         if rg > 1.0 or cr > 1.0 or (valid and loc > 1.0):
             fired[n_fired] = i
@@ -529,8 +530,9 @@ class FusedStep:
         meta[[M_LATCH, M_RANGE, M_LOCAL, M_CUSUM]] = rule.latch, 1, 1, rule.use_cusum
         self.meta = meta
         self.cal = np.concatenate([
-            [rule.global_base, rule.global_den, rule.cusum_h if rule.use_cusum else 1.0],
+            [rule.global_base, rule.global_den, 0.0],
             rule.local_base, rule.local_den, rule.range_centre, rule.range_half, rule.cusum_ref,
+            rule.cusum_h if rule.use_cusum else np.ones(d + 1),
         ]).astype(np.float64)  # fmt: skip
         self.sc = aligned_empty(scratch_size(cfg))
         self.sc[:] = 0.0

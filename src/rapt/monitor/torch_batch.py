@@ -53,7 +53,7 @@ class TorchBatchMonitor:
         p = cal.rule()  # the one decision rule, its parameters as float64 tensors on the device
         self.rule = replace(p, local_base=t64(p.local_base), local_den=t64(p.local_den),
                             range_centre=t64(p.range_centre), range_half=t64(p.range_half),
-                            cusum_ref=t64(p.cusum_ref))  # fmt: skip
+                            cusum_ref=t64(p.cusum_ref), cusum_h=t64(p.cusum_h))  # fmt: skip
         n, d, e = num_envs, cfg.obs_dim, cfg.embed_dim
         z = lambda *s: torch.zeros(*s, device=self.device)  # noqa: E731
         self.h, self.pred_mu, self.pred_lv = z(n, e), z(n, d), z(n, d)

@@ -1,0 +1,76 @@
+"""The channel schema: declared once, carried by episode files and checkpoints, read by the range
+gate; errors name the channel and the fix."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from rapt.calibrate import GateConfig, fit_calibration
+from rapt.channels import ChannelSchema, ChannelSpec
+from rapt.errors import CheckpointError, ConfigError
+
+
+def _schema():
+    return ChannelSchema((
+        ChannelSpec("q_knee", "joint_pos", joint="knee", group="leg", lo=-0.5, hi=2.0, unit="rad"),
+        ChannelSpec("dq_knee", "joint_vel", joint="knee", group="leg"),
+        ChannelSpec("cmd_vx", "command", axis="vx", lo=-1.0, hi=1.0),
+    ), source="test")  # fmt: skip
+
+
+def test_round_trip_keeps_roles_joints_and_envelope():
+    s = _schema()
+    back = ChannelSchema.from_dict(json.loads(json.dumps(s.to_dict())))
+    assert back == s
+    lo, hi = back.envelope()
+    assert lo[0] == -0.5 and np.isnan(lo[1]) and hi[2] == 1.0
+    assert back.joints("joint_pos") == {"knee": 0} and back.indices("command").tolist() == [2]
+
+
+def test_bad_declarations_name_the_channel_and_the_fix():
+    with pytest.raises(ConfigError, match="'q'.*role='joint_position'"):
+        ChannelSpec("q", "joint_position")
+    with pytest.raises(ConfigError, match="lo=1.0 is not below hi=0.0"):
+        ChannelSpec("q", "joint_pos", lo=1.0, hi=0.0)
+    with pytest.raises(ConfigError, match="unknown keys \\['limit'\\]"):
+        ChannelSchema.from_dict({"channels": [{"name": "q", "limit": 1}]})
+    with pytest.raises(ConfigError, match="missing \\['x'\\]"):
+        _schema().check_names(["q_knee", "dq_knee", "cmd_vx", "x"])
+
+
+def test_the_range_gate_uses_the_declared_envelope_not_the_observed_draws():
+    """Commands drawn in [-0.3, 0.3] during calibration: a command of 0.8 is within the declared
+    envelope and does not alarm; the undeclared velocity channel keeps its observed range."""
+    rng = np.random.default_rng(0)
+    traces = []
+    for _ in range(40):
+        obs = np.c_[rng.uniform(0, 1, 200), rng.normal(0, 1, 200), rng.uniform(-0.3, 0.3, 200)]
+        traces.append((rng.gamma(2, 1, (200, 3)), obs, np.ones(200, bool)))
+    cal = fit_calibration(traces, _schema().names, GateConfig(mode="envelope"),
+                          envelope=_schema().envelope())  # fmt: skip
+    _, _, rng_risk = cal.risks(np.zeros((1, 3)), np.array([[0.5, 0.0, 0.8]]))
+    assert rng_risk[0, 2] < 1.0
+    assert cal.range_lo[0] == -0.5 and cal.range_hi[2] == 1.0
+    observed = fit_calibration(traces, _schema().names, GateConfig(mode="envelope"))
+    _, _, rng_obs = observed.risks(np.zeros((1, 3)), np.array([[0.5, 0.0, 0.8]]))
+    assert rng_obs[0, 2] > 1.0  # without the declaration, the draws' range would alarm
+
+
+def test_episode_files_and_checkpoints_carry_the_schema(tmp_path, dynamics_ckpt):
+    from rapt.checkpoint import Checkpoint
+    from rapt.data import Episodes
+    from rapt.data.synthetic import generate_oscillators
+
+    eps = generate_oscillators(2, 2.0, seed=0)
+    schema = ChannelSchema.from_role_map(eps.dim_names, {eps.dim_names[0]: "joint_pos"}, "map")
+    eps.channels = schema
+    for ext in ("npz", "h5", "parquet"):
+        assert Episodes.load(eps.save(tmp_path / f"e.{ext}")).channels == schema
+    path = dynamics_ckpt.with_channels(schema).save(tmp_path / "ck")
+    assert Checkpoint.load(path).channels == schema
+    (path / "channels.json").write_text((path / "channels.json").read_text().replace("joint_pos", "gyro"))
+    with pytest.raises(CheckpointError, match="channels.json: SHA-256"):
+        Checkpoint.load(path)
