@@ -39,9 +39,10 @@ from rapt.explain.evidence import build_evidence, detect
 from rapt.explain.saliency import SaliencyConfig
 
 LIBRARY_SALIENCY = SaliencyConfig(n_steps=16)
-"""Saliency for library building: 16 integration steps instead of 50 (the relative completeness
-error stays below 1e-4 with captum's Gauss-Legendre rule on the G1 walks; the attribution ranks
-are unchanged), about a third of the cost per episode."""
+"""Saliency for library building: 16 integration steps instead of 50. On two G1 walks the relative
+completeness error was 1.6e-5 and 5e-7 (50 steps: 1e-10) with the same top dimensions; the time
+per walk (0.8-0.9 s with 16 steps, 0.8-1.7 s with 50, on a shared 2-core machine) is mostly the
+rest of the pass, so the saving is modest."""
 
 
 @dataclass
