@@ -373,6 +373,7 @@ def fit_calibration(
     holdout: list[Trace] | None = None,
     envelope: tuple[np.ndarray, np.ndarray] | None = None,
     dt: float = 0.02,
+    exogenous: np.ndarray | None = None,
 ) -> Calibration:
     """Fit thresholds on nominal ``traces``; ``holdout`` episodes choose (target-FAR) or check
     (per-hour) the operating point.
@@ -381,6 +382,9 @@ def fit_calibration(
         envelope: declared channel limits (lo, hi), NaN where undeclared
             (:meth:`rapt.channels.ChannelSchema.envelope`); None: observed ranges everywhere.
         dt: control period (s), for per-hour rates.
+        exogenous: (D,) bool, channels set from outside the dynamics (commands): ``per_hour``
+            mode keeps them out of the local and CUSUM gates (a command change is not
+            predictable, and not a fault); the range gate still watches them.
     """
     cfg = config or GateConfig()
     if not traces:
@@ -388,7 +392,8 @@ def fit_calibration(
     if cfg.mode == "per_hour":
         from rapt.calibrate.per_hour import fit_per_hour
 
-        return fit_per_hour(traces, dim_names, cfg, holdout=holdout, envelope=envelope, dt=dt)
+        return fit_per_hour(traces, dim_names, cfg, holdout=holdout, envelope=envelope, dt=dt,
+                            exogenous=exogenous)  # fmt: skip
     scores, obs = _scored_steps(traces, cfg.warmup_steps)
     tau, sigma = scores.max(axis=0), scores.std(axis=0)
     base = np.median(scores, axis=0)

@@ -57,6 +57,7 @@ def fit_per_hour(
     holdout: list[Trace] | None = None,
     envelope: tuple[np.ndarray, np.ndarray] | None = None,
     dt: float = 0.02,
+    exogenous: np.ndarray | None = None,
 ) -> Calibration:
     """Fit a ``per_hour`` calibration; see the module docstring."""
     from rapt._deps import require
@@ -78,6 +79,8 @@ def fit_per_hour(
     g_thr = g_fit.quantile(cfg.tail_p)
     thr = np.maximum(thr, base + 1e-6)
     g_thr = max(g_thr, g_base + 1e-6)
+    exo = np.zeros(d, bool) if exogenous is None else np.asarray(exogenous, bool)
+    thr = np.where(exo, base + _FAR, thr)  # commands: no local gate (the range gate stays)
     fallbacks = [dim_names[i] for i, f in enumerate(fits) if f.fallback]
     if fallbacks:
         notes.append(
@@ -120,6 +123,7 @@ def fit_per_hour(
         local, glob, _ = calib.risks(scores, np.zeros_like(scores))
         capped = np.minimum(np.concatenate([local, glob[:, None]], axis=1), 1.0)
         ref = capped.mean(axis=0) + cfg.cusum_drift * capped.std(axis=0)
+        ref[:-1][exo] = _FAR  # commands never accumulate
         calib.cusum_ref, calib.cusum_h = ref, np.ones(d + 1)
         # each channel's sums scaled by a high quantile of its own block maxima (so a channel
         # that drifts in nominal operation does not set the boundary of all the others), then
@@ -129,8 +133,15 @@ def fit_per_hour(
         unit = np.maximum(np.quantile(ch_max, 0.99, axis=0), cfg.cusum_floor)
         c_stat = [_persist((c / unit).max(axis=1), cfg) for c in sums]
         h, cusum_fit, c_note = _operating_point(c_stat, block, dt, cfg.target_per_hour * c_share)
-        notes += [f"CUSUM: {n}" for n in c_note]
-        calib.cusum_h = max(h, 1.0) * unit
+        if cusum_fit is None or cusum_fit.get("fallback") is not None:
+            # a decision interval set from a handful of blocks would alarm on the next drift
+            notes.append("CUSUM gate off: too little calibration data to set its decision "
+                         f"interval ({len(np.concatenate([_block_maxima(c, block) for c in c_stat]))}"
+                         " blocks); give more nominal data to use it")  # fmt: skip
+            calib.cusum_ref, calib.cusum_h = None, math.inf
+        else:
+            notes += [f"CUSUM: {n}" for n in c_note]
+            calib.cusum_h = max(h, 1.0) * unit
     calib.report = {
         "mode": "per_hour",
         "target_per_hour": cfg.target_per_hour,
@@ -151,7 +162,8 @@ def fit_per_hour(
         "single_step_tail": s_fit,
         "range_scale": r_scale,
         "range_tail": r_fit,
-        "cusum_h": np.asarray(calib.cusum_h).tolist() if cfg.use_cusum else None,
+        "cusum_h": np.asarray(calib.cusum_h).tolist() if calib.cusum_ref is not None else None,
+        "exogenous": [n for n, e in zip(dim_names, exo) if e],
         "cusum_tail": cusum_fit,
         "range_declared": int(declared.sum()),
         "range_declared_mask": declared.astype(int).tolist(),
@@ -243,7 +255,7 @@ def _operating_point(
     notes = []
     if fit.fallback is not None:
         notes.append(f"block-maximum tail fell back to the empirical maximum ({fit.fallback})")
-        x = float(maxima.max()) * 1.05
+        x = max(1.0, float(maxima.max()) * 1.05)  # never tighter than the per-dimension tails
     else:
         x = fit.quantile(p)
         if not math.isfinite(x):

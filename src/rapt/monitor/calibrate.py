@@ -63,9 +63,11 @@ def calibrate_checkpoint(
     traces = Scorer(ckpt).score_episodes(nominal)
     fraction = HOLDOUT_FRACTION[cfg.mode] if holdout_fraction is None else holdout_fraction
     fit_on, holdout = _split(traces, fraction, seed)
-    envelope = ckpt.channel_schema().envelope() if declared_envelope else None
+    schema = ckpt.channel_schema()
+    envelope = schema.envelope() if declared_envelope else None
+    exogenous = np.isin(np.arange(len(ckpt.dim_names)), schema.indices("command"))
     calib = fit_calibration(fit_on, ckpt.dim_names, cfg, holdout=holdout, envelope=envelope,
-                            dt=ckpt.dt)  # fmt: skip
+                            dt=ckpt.dt, exogenous=exogenous)  # fmt: skip
     _finish(calib, nominal, dropped)
     if "warning" in calib.report:
         warnings.warn(calib.report["warning"], RuntimeWarning, stacklevel=2)
