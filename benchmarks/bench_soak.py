@@ -37,9 +37,9 @@ def rss_mib() -> float:
 
 def tiny_checkpoint(out_dir: str) -> str:
     """Train and calibrate a tiny forward-dynamics monitor; returns its directory."""
-    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.data.synthetic import generate_oscillators
     from rapt.model import preset
+    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.train.config import TrainConfig
     from rapt.train.trainer import train_model
 

@@ -32,9 +32,9 @@ def test_set() -> Episodes:
 
 
 def _train(objective: str, nominal_train: Episodes, nominal_calib: Episodes, updates: int):
-    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.data import split_episodes
     from rapt.model import preset
+    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.train.config import TrainConfig
     from rapt.train.trainer import train_model
 

@@ -53,7 +53,8 @@ def test_the_range_gate_uses_the_declared_envelope_not_the_observed_draws():
                           envelope=_schema().envelope())  # fmt: skip
     _, _, rng_risk = cal.risks(np.zeros((1, 3)), np.array([[0.5, 0.0, 0.8]]))
     assert rng_risk[0, 2] < 1.0
-    assert cal.range_lo[0] == -0.5 and cal.range_hi[2] == 1.0
+    # the declared limits, widened by 10 % of their width for sensor noise and limit compliance
+    assert cal.range_lo[0] == pytest.approx(-0.75) and cal.range_hi[2] == pytest.approx(1.2)
     observed = fit_calibration(traces, _schema().names, GateConfig(mode="envelope"))
     _, _, rng_obs = observed.risks(np.zeros((1, 3)), np.array([[0.5, 0.0, 0.8]]))
     assert rng_obs[0, 2] > 1.0  # without the declaration, the draws' range would alarm

@@ -160,9 +160,9 @@ def test_persistence_and_latching_match_offline_and_hold_until_clear(dynamics_ck
     """With 3-of-5 persistence and latching, streamed alarms follow the offline risk and stay raised."""
     from dataclasses import replace
 
-    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.calibrate.gates import GateConfig
     from rapt.evaluate.report import episode_risks
+    from rapt.monitor.calibrate import calibrate_checkpoint
 
     nominal = test_set.select(range(40))
     ck, _ = calibrate_checkpoint(replace(dynamics_ckpt, calibration=None), nominal,

@@ -15,8 +15,8 @@ def tiny_episodes() -> Episodes:
 
 
 def _tiny(eps: Episodes, objective: str):
-    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.model import preset
+    from rapt.monitor.calibrate import calibrate_checkpoint
     from rapt.train.config import TrainConfig
     from rapt.train.trainer import train_model
 

@@ -22,7 +22,8 @@ Steps, on the nominal calibration episodes (warm-up steps excluded):
    observed block exceedances at several levels (the tail model's own validation).
 
 Channels with a declared envelope keep it (widened by ``declared_margin``) as a hard limit; the
-others use the observed range, widened by its own tail fit, never narrowed.
+others get bounds from peaks-over-threshold fits to both tails of their values (at ``tail_p``,
+never inside the observed range and its margin), scaled by the range gate's own block-maximum fit.
 """
 
 from __future__ import annotations
@@ -89,6 +90,8 @@ def fit_per_hour(
         )
     declared = declared_mask(envelope, d)
     lo, hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope, cfg.declared_margin)
+    if cfg.use_range:
+        lo, hi = _tail_range(obs, lo, hi, declared, cfg, dt)
     calib = Calibration(
         config=cfg, dim_names=list(dim_names), local_thr=thr, local_base=base,
         global_thr=float(g_thr), global_base=g_base, range_lo=lo, range_hi=hi,
@@ -225,6 +228,31 @@ def validate(calib: Calibration, traces: list[Trace], dt: float) -> dict[str, An
 
 _FAR = 1e300
 """A bound no finite value reaches: switches a gate's contribution off without NaNs."""
+
+
+def _tail_range(obs: np.ndarray, lo: np.ndarray, hi: np.ndarray, declared: np.ndarray,
+                cfg: GateConfig, dt: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Observed-range bounds from the tails of each channel's values, both ends.
+
+    An hour of data does not visit the extremes of ten: each end is fitted by peaks over
+    threshold with the shape held at 0 or above (no end point estimated from the sample) and put
+    at the per-step probability of the range gate's share of the budget, spread over the
+    channels. Never inside the observed [min, max] widened by the margin.
+    """
+    lo, hi = lo.copy(), hi.copy()
+    idx = np.flatnonzero(~declared)
+    if idx.size == 0:
+        return lo, hi
+    p = cfg.target_per_hour * cfg.range_share / (3600.0 / dt) / idx.size
+    for i in idx:
+        x = obs[:, i]
+        up = fit_tail(x, cfg.tail_quantile, min_xi=0.0)
+        down = fit_tail(-x, cfg.tail_quantile, min_xi=0.0)
+        if up.fallback is None:
+            hi[i] = max(hi[i], up.quantile(p))
+        if down.fallback is None:
+            lo[i] = min(lo[i], -down.quantile(p))
+    return lo, hi
 
 
 def _without_range(calib: Calibration, mask: np.ndarray) -> Calibration:

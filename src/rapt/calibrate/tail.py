@@ -70,13 +70,17 @@ class TailFit:
         return asdict(self)
 
 
-def fit_tail(x: np.ndarray, q: float = 0.98, min_excess: int = MIN_EXCESSES) -> TailFit:
+def fit_tail(x: np.ndarray, q: float = 0.98, min_excess: int = MIN_EXCESSES,
+             min_xi: float | None = None) -> TailFit:  # fmt: skip
     """Fit the tail of the sample ``x`` above its empirical ``q`` quantile.
 
     Args:
         x: (N,) finite sample (non-finite values are dropped).
         q: the threshold quantile; its excesses are fitted.
         min_excess: fewer excesses than this give the empirical fallback.
+        min_xi: a lower bound on the shape. ``0`` refuses a finite end point estimated from the
+            sample (a light-tailed fit is replaced by the exponential tail, whose scale is the
+            mean excess): for quantities whose extremes an hour of data does not show.
     """
     x = np.asarray(x, dtype=np.float64).ravel()
     x = x[np.isfinite(x)]
@@ -107,6 +111,8 @@ def fit_tail(x: np.ndarray, q: float = 0.98, min_excess: int = MIN_EXCESSES) -> 
     # a shape beyond 1 has no mean: a handful of outliers, not a tail; cap it so one wild step
     # cannot move the threshold to infinity (the cap is reported in xi)
     xi = float(min(xi, 1.0))
+    if min_xi is not None and xi < min_xi:
+        xi, sigma = float(min_xi), float(exc.mean()) if min_xi == 0 else sigma
     return TailFit(u, zeta, xi, float(sigma), n, int(exc.size), None, x_max)
 
 

@@ -148,6 +148,7 @@ def false_alarms(
     test_faulted: int = typer.Option(400, help="Faulted test episodes of 20 s."),
     calib: int = typer.Option(300, help="Nominal calibration episodes of 20 s."),
     train: int = typer.Option(160, help="Nominal training episodes of 20 s."),
+    max_updates: int = typer.Option(2000, help="RAPT optimiser updates."),
     protocol_b: bool = typer.Option(True, "--protocol-b/--no-protocol-b",
                                     help="Also deploy on the shifted domain."),
 ) -> None:
@@ -161,6 +162,7 @@ def false_alarms(
         raise ConfigError(f"--split {split!r}; choose dev or test")
     cfg = StudyConfig(task=task, preset=preset, target_per_hour=target_per_hour, workers=workers,
                       test_nominal=test_nominal, test_faulted=test_faulted, calib=calib, train=train,
+                      max_updates=max_updates,
                       protocol_b=protocol_b)  # fmt: skip
     result = run_study(out, cfg, split, log=console.print)
     console.print(f"written {out / f'results_{split}.md'} in {result['seconds']:.0f} s")

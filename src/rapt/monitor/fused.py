@@ -507,9 +507,8 @@ class FusedStep:
 
     def __init__(self, scorer, rule, state, rule_state) -> None:
         cfg = scorer.cfg
-        net = getattr(scorer, "net", None)
-        weights = getattr(getattr(scorer, "ckpt", None), "weights", None)
-        if net is None or weights is None:
+        weights = scorer.weights  # the ScoringBackend protocol: None for an ONNX session
+        if weights is None:
             raise TypeError("the fused kernel needs a checkpoint's weights (not an ONNX session)")
         self.cfg = cfg
         self.dynamics = scorer.dynamics
