@@ -62,15 +62,17 @@ class StudyConfig:
 
 
 def plans(cfg: StudyConfig, split: str) -> dict[str, dict[str, Any]]:
-    """The sets of ``split`` (``dev`` or ``test``): name -> collect() keyword arguments."""
-    base = TASK_SEEDS[cfg.task] + (0 if split == "dev" else 8_000)
+    """The sets of ``split``: name -> collect() keyword arguments. ``dev``: the design sets;
+    ``test``: the held-out sets; ``test2``: a second held-out set with fresh seeds, for a change
+    made after the first held-out run."""
+    base = TASK_SEEDS[cfg.task] + {"dev": 0, "test": 8_000, "test2": 8_100}[split]
     common = {"task": cfg.task, "policy": cfg.policy, "seconds": cfg.seconds}
     out = {
         "shifted_deploy": dict(episodes=cfg.shifted_deploy, faults="none", seed=base + 11,
                                shifted=True),
-        "shifted_nominal": dict(episodes=cfg.shifted_nominal if split == "test" else 60,
+        "shifted_nominal": dict(episodes=cfg.shifted_nominal if split != "dev" else 60,
                                 faults="none", seed=base + 12, shifted=True),
-        "shifted_faulted": dict(episodes=cfg.shifted_faulted if split == "test" else 75,
+        "shifted_faulted": dict(episodes=cfg.shifted_faulted if split != "dev" else 75,
                                 faults="all", seed=base + 13, shifted=True),
     }  # fmt: skip
     if split == "dev":
