@@ -205,7 +205,7 @@ class WindowBuffer:
         return self.head + 1
 
 
-class ObsNormaliser:
+class ObsNormalizer:
     """Streaming ``Normalizer`` into a preallocated float32 buffer (same arithmetic)."""
 
     def __init__(self, norm: Normalizer) -> None:

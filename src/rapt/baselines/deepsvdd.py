@@ -29,7 +29,7 @@ import numpy as np
 
 from rapt.baselines.base import (
     BaseDetector,
-    ObsNormaliser,
+    ObsNormalizer,
     WindowBuffer,
     WindowPool,
     causal_windows,
@@ -162,7 +162,7 @@ class DeepSVDDStream:
         import torch.nn.functional as F
 
         self._torch, self._F = torch, F
-        self._norm = ObsNormaliser(norm)
+        self._norm = ObsNormalizer(norm)
         self._buf = WindowBuffer(window, norm.dim)
         self._tbuf = torch.from_numpy(self._buf.buf)
         self._w, self._in = window, window * norm.dim

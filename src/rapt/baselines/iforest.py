@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rapt.baselines.base import BaseDetector, ObsNormaliser, check_config, split_like
+from rapt.baselines.base import BaseDetector, ObsNormalizer, check_config, split_like
 from rapt.data.episodes import Episodes
 
 
@@ -186,7 +186,7 @@ class IForestStream:
     """Per-robot Isolation Forest scorer: features in a preallocated buffer, trees walked in numpy."""
 
     def __init__(self, norm, packed: _PackedForest, use_diff: bool) -> None:
-        self._norm = ObsNormaliser(norm)
+        self._norm = ObsNormalizer(norm)
         self._forest = packed
         d = norm.dim
         self._d, self._use_diff = d, use_diff

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rapt.baselines.base import BaseDetector, ObsNormaliser, check_config
+from rapt.baselines.base import BaseDetector, ObsNormalizer, check_config
 from rapt.data.episodes import Episodes
 from rapt.errors import ConfigError
 
@@ -212,7 +212,7 @@ class LSTMVAEStream:
         from rapt.model.network import LOG_2PI
 
         self._torch = torch
-        self._norm = ObsNormaliser(norm)
+        self._norm = ObsNormalizer(norm)
         self._x = torch.from_numpy(self._norm.out).view(1, -1)
         lstm = net.lstm
         self._cell = torch.nn.LSTMCell(lstm.input_size, lstm.hidden_size, device="meta")

@@ -74,7 +74,7 @@ import numpy as np
 
 from rapt.baselines.base import (
     BaseDetector,
-    ObsNormaliser,
+    ObsNormalizer,
     WindowBuffer,
     WindowPool,
     causal_windows,
@@ -220,7 +220,7 @@ class PatchADStream:
         import torch
 
         self._torch = torch
-        self._norm = ObsNormaliser(norm)
+        self._norm = ObsNormalizer(norm)
         self._buf = WindowBuffer(window, norm.dim)
         self._tbuf = torch.from_numpy(self._buf.buf)
         self._net, self._w = net, window
