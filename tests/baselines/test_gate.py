@@ -50,7 +50,7 @@ def test_range_bounds_are_exactly_rapts(rng):
     scores, obs = _calib(rng)
     obs[0][:, 2] = 0.25  # a dimension that is constant in one episode
     traces = [(np.zeros((len(o), 3)), o, np.ones(len(o), bool)) for o in obs]
-    cal = fit_calibration(traces, ["a", "b", "c"], GateConfig())
+    cal = fit_calibration(traces, ["a", "b", "c"], GateConfig(mode="envelope"))  # the paper rule the baselines share
     gate = ScoreGate.fit(scores, obs, hybrid=True)
     np.testing.assert_array_equal(gate.range_lo, cal.range_lo)
     np.testing.assert_array_equal(gate.range_hi, cal.range_hi)
