@@ -94,7 +94,7 @@ def test_collect_to_file_writes_nothing_when_an_episode_fails(tmp_path, monkeypa
             raise RuntimeError("simulated crash")
         return object()  # episode 0 succeeds, but is never written on its own
 
-    monkeypatch.setattr(collect_mod, "_init_worker", lambda task, policy: None)
+    monkeypatch.setattr(collect_mod, "_init_worker", lambda task, policy, robot_model="holosoma": None)
     monkeypatch.setattr(collect_mod, "_run", fake_run)
     out = tmp_path / "eps.npz"
     with pytest.raises(TaskError, match="velocity/ppo: task 1 .*simulated crash"):

@@ -45,6 +45,7 @@ def random_checkpoint(objective: str, gates: GateConfig | None = None, **overrid
     from rapt.model.network import RaptNet
 
     nominal = episodes(6, 8.0, seed=21)
+    calib = episodes(40, 30.0, seed=22)  # 20 minutes: enough to set the CUSUM's interval
     cfg = preset("tiny", nominal.obs_dim, nominal.action_dim, objective=objective, **overrides)
     torch.manual_seed(0)
     net = RaptNet(cfg)
@@ -52,8 +53,10 @@ def random_checkpoint(objective: str, gates: GateConfig | None = None, **overrid
     act_norm = Normalizer.fit(nominal.actions) if objective == "forward_dynamics" else None
     ckpt = Checkpoint(cfg, weights, Normalizer.fit(nominal.obs), nominal.dim_names, nominal.dt,
                       act_norm, nominal.action_names)  # fmt: skip
-    traces = Scorer(ckpt).score_episodes(nominal)
-    cal = fit_calibration(traces, ckpt.dim_names, gates or GateConfig())
+    traces = Scorer(ckpt).score_episodes(calib)
+    # a loose operating point (200 false alarms per hour): the parity checks must cover alarms
+    cal = fit_calibration(traces, ckpt.dim_names, gates or GateConfig(target_per_hour=200.0),
+                          dt=calib.dt)  # fmt: skip
     return ckpt.with_calibration(cal.to_dict())
 
 
