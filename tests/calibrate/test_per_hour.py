@@ -56,7 +56,6 @@ def test_a_persistent_shift_too_small_for_any_single_step_is_caught_by_the_cusum
     streams = cal.stream(faulted)
     caught = [bool((r["risk"][500:] > 1).any()) for r in streams]
     assert np.mean(caught) >= 0.9
-    assert all(r["local"][500:].max() < 1.0 for r in streams[:5]) or True
     by = [max(("local", "global", "range", "cusum"), key=lambda g: r[g][500:].max()) for r in streams]
     assert by.count("cusum") >= 0.8 * len(by)
 
