@@ -17,11 +17,28 @@ from rapt.monitor.verdict import Verdict
 FUZZ = settings(
     max_examples=40, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True
 )
-SPECIAL = [np.nan, np.inf, -np.inf, 1e300, -1e300, 0.0]
 
 
 def fresh(ckpt) -> Monitor:
     return Monitor(BatchMonitor(Scorer(ckpt), Calibration.from_dict(ckpt.calibration)))
+
+
+FLOAT_DTYPES = (np.float64, np.float32, np.float16)
+INT_DTYPES = (np.int64, np.int8, np.uint8, np.bool_)
+
+
+def float_elements(dtype) -> st.SearchStrategy[float]:
+    """Any value ``dtype`` can hold, plus NaN, +-Inf, its largest magnitudes and 0.
+
+    Matched to the dtype (hypothesis refuses elements the array cannot represent exactly), without
+    subnormals (numpy may flush them to zero). Values beyond float32, which the monitor must flag
+    as out of its numeric range, come in float64 arrays (1e300).
+    """
+    dt = np.dtype(dtype)
+    big = float(np.finfo(dt).max)
+    special = [np.nan, np.inf, -np.inf, big, -big, 0.0] + ([1e300, -1e300] if dt == np.float64 else [])
+    native = hnp.from_dtype(dt, allow_nan=True, allow_infinity=True, allow_subnormal=False)
+    return st.one_of(native, st.sampled_from(special))
 
 
 def numeric_arrays(width: int):
@@ -36,11 +53,9 @@ def numeric_arrays(width: int):
         st.just(()),
         hnp.array_shapes(max_dims=3, min_side=0, max_side=4),
     )
-    floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from(SPECIAL))
-    return st.one_of(
-        hnp.arrays(st.sampled_from([np.float64, np.float32, np.float16]), shapes, elements=floats),
-        hnp.arrays(st.sampled_from([np.int64, np.int8, np.uint8, np.bool_]), shapes),
-    )
+    floats = [hnp.arrays(dt, shapes, elements=float_elements(dt)) for dt in FLOAT_DTYPES]
+    ints = [hnp.arrays(dt, shapes) for dt in INT_DTYPES]
+    return st.one_of(*floats, *ints)
 
 
 def anything(width: int):
