@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from rapt._text import duration
 from rapt.calibrate.gates import (
     Calibration,
     GateConfig,
@@ -341,7 +342,7 @@ def _finite_traces(traces: list[Trace]) -> tuple[list[Trace], int]:
 
 def _too_short(hours: float, cfg: GateConfig) -> str:
     return (
-        f"{hours * 60:.1f} minutes of nominal calibration data: the boundary for "
+        f"{duration(hours * 3600)} of nominal calibration data: the boundary for "
         f"{cfg.target_per_hour:g} false alarms per hour is extrapolated far beyond the data; "
         f"showing the rate with {cfg.confidence:.0%} confidence needs about "
         f"{exposure_needed(cfg.target_per_hour, cfg.confidence):.0f} hours of held-out nominal "
