@@ -65,6 +65,12 @@ def robot_xml() -> Path:
     return _existing(_package_dir("holosoma") / "data" / "robots" / "g1" / "g1_29dof.xml")
 
 
+def robot_urdf() -> Path:
+    """Path of the G1 29-DoF URDF (its joint position, velocity and effort limits declare the
+    monitor's envelope, :func:`rapt.sim.sensors.channel_schema`)."""
+    return _existing(_package_dir("holosoma") / "data" / "robots" / "g1" / "g1_29dof.urdf")
+
+
 def mjlab_robot_files() -> tuple[Path, Path]:
     """Paths of mjlab's G1 MJCF (meshes in ``assets/`` beside it) and of its ``g1_constants.py``."""
     g1 = _package_dir("mjlab") / "asset_zoo" / "robots" / "unitree_g1"

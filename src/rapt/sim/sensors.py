@@ -14,7 +14,7 @@ Monitor observation layout (physical units, names in order)::
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -102,19 +102,27 @@ def _body_part(joint: str) -> str:
     return f"{side}_{limb}"
 
 
-def channel_schema(task: str, g1: G1 | None = None):
+def channel_schema(task: str, g1: G1 | None = None, gyro_range: float | None = None):
     """The declared :class:`rapt.channels.ChannelSchema` of the monitor observation for ``task``.
 
-    Envelope: joint positions from the MJCF joint ranges (relative to the default pose, like the
-    observation), projected gravity within [-1, 1] (a unit vector), the command within the
-    policies' declared command ranges. Joint velocities, the gyro and the last action declare no
-    limit here (the MJCF has none), so calibration falls back to their observed range.
+    Every channel declares its envelope:
+
+    * joint positions: the simulated MJCF's joint ranges, relative to the default pose like the
+      observation;
+    * joint velocities: the URDF's velocity limits (``g1_29dof.urdf``, 20-37 rad/s);
+    * the gyro: the IMU's full-scale range (``gyro_range``, default
+      :data:`rapt.envelopes.TYPICAL_GYRO_RANGE`, +-2000 deg/s);
+    * projected gravity within [-1, 1] (a unit vector);
+    * the command within the policies' declared command ranges;
+    * the last action within the policies' clip of their raw output (+-100).
     """
     from rapt.channels import ChannelSchema, ChannelSpec
+    from rapt.envelopes import TYPICAL_GYRO_RANGE, apply_limits, limits_from_mjmodel, read_urdf
+    from rapt.sim.assets import robot_urdf
+    from rapt.sim.policies import ACTION_CLIP
     from rapt.sim.scene import build_g1
 
     g1 = g1 or build_g1()
-    rng = np.asarray(g1.model.jnt_range)[[_joint_id(g1, j) for j in JOINTS]]
     specs = [ChannelSpec(f"base_ang_vel_{a}", "gyro", axis=a, group="imu", unit="rad/s")
              for a in AXES]  # fmt: skip
     specs += [ChannelSpec(f"proj_grav_{a}", "gravity", axis=a, group="imu", lo=-1.0, hi=1.0)
@@ -124,20 +132,19 @@ def channel_schema(task: str, g1: G1 | None = None):
                               lo=_COMMAND_RANGE[0], hi=_COMMAND_RANGE[1],
                               unit="rad/s" if n == "cmd_yaw" else "m/s")
                   for n in COMMAND_NAMES]  # fmt: skip
-    for k, j in enumerate(JOINTS):
-        lo, hi = float(rng[k, 0] - DEFAULT_POSE[k]), float(rng[k, 1] - DEFAULT_POSE[k])
-        specs.append(ChannelSpec(f"q_{j}", "joint_pos", joint=j, group=_body_part(j),
-                                 lo=lo, hi=hi, unit="rad"))  # fmt: skip
+    specs += [ChannelSpec(f"q_{j}", "joint_pos", joint=j, group=_body_part(j), unit="rad")
+              for j in JOINTS]  # fmt: skip
     specs += [ChannelSpec(f"dq_{j}", "joint_vel", joint=j, group=_body_part(j), unit="rad/s")
               for j in JOINTS]  # fmt: skip
     specs += [ChannelSpec(f"act_{j}", "last_action", joint=j, group=_body_part(j))
               for j in JOINTS]  # fmt: skip
     schema = ChannelSchema(tuple(specs), source=f"sim:g1:{task}")
+    # the simulated model's position ranges first (the mjlab model's differ), the URDF's
+    # velocity (and effort) limits for what the MJCF does not declare
+    limits = limits_from_mjmodel(g1.model, "MJCF").merged(read_urdf(robot_urdf()))
+    got = apply_limits(schema, limits, offsets=dict(zip(JOINTS, DEFAULT_POSE.tolist())),
+                       gyro_range=TYPICAL_GYRO_RANGE if gyro_range is None else gyro_range,
+                       action_clip=ACTION_CLIP)  # fmt: skip
+    schema = replace(got.schema, notes=())
     schema.check_names(monitor_names(task), where=f"G1 {task} observation")
     return schema
-
-
-def _joint_id(g1: G1, joint: str) -> int:
-    import mujoco
-
-    return mujoco.mj_name2id(g1.model, mujoco.mjtObj.mjOBJ_JOINT, f"{joint}_joint")
