@@ -43,6 +43,45 @@ def _gate_config(mode: Mode, target_far: float, k_local: float, k_global: float,
                       use_cusum=cusum)  # fmt: skip
 
 
+def _schema_opts():
+    """The options that declare what each channel is and its envelope (train and calibrate)."""
+    return dict(
+        schema_file=typer.Option(None, "--schema", help="Channel schema file (JSON/YAML with a "
+                                 "'channels' list: name, role, joint, lo, hi, unit)."),
+        roles=typer.Option(None, "--roles", help="Role map (JSON/YAML): {channel: role} or "
+                           "{channel: {role: joint_vel, joint: left_knee, lo: .., hi: ..}}."),
+        urdf=typer.Option(None, "--urdf", help="The robot's URDF or MJCF: joint position, "
+                          "velocity and effort limits become the joint channels' envelopes."),
+        joint_offsets=typer.Option(None, "--joint-offsets", help="With --urdf: JSON/YAML {joint: "
+                                   "value} subtracted from joint positions in the data (a "
+                                   "default pose)."),
+        gyro_range=typer.Option(None, "--gyro-range", help="The IMU's full-scale range in rad/s "
+                                "(34.9 for +-2000 deg/s): the gyro channels' envelope."),
+        action_clip=typer.Option(None, "--action-clip", help="The policy's clip of its raw "
+                                 "output: the last-action channels' envelope."),
+    )
+
+
+_SO, _SC = _schema_opts(), _schema_opts()  # train's and calibrate's
+
+
+def _declared(dim_names, base, schema_file, roles, urdf, joint_offsets, gyro_range, action_clip):
+    """The schema the options declare (None: none given and none in the data), printed."""
+    from rapt.envelopes import load_schema_options, undeclared
+
+    given = (schema_file, roles, urdf, joint_offsets, gyro_range, action_clip)
+    if all(v is None for v in given):
+        return None
+    schema = load_schema_options(list(dim_names), base, schema_file=schema_file,
+                                 roles_file=roles, urdf=urdf, joint_offsets=joint_offsets,
+                                 gyro_range=gyro_range, action_clip=action_clip)  # fmt: skip
+    left = undeclared(schema)
+    console.print(f"channels: {len(schema) - len(left)} of {len(schema)} declare an envelope"
+                  + (f"; {len(left)} rely on the observed range (e.g. {', '.join(left[:3])})"
+                     if left else ""))  # fmt: skip
+    return schema
+
+
 def print_calibration(rep: dict, where: object) -> None:
     """Print the calibration's headline lines, naming where it was written."""
     for i, line in enumerate(calibration_lines(rep)):
@@ -72,6 +111,12 @@ def train(
     device: str = typer.Option("auto", help="auto (CUDA when available), cpu, cuda or cuda:N."),
     resume: bool = typer.Option(False, help="Continue from the training state in --out."),
     calibrate: bool = typer.Option(True, help="Calibrate on the held-out calibration split."),
+    schema_file: Path | None = _SO["schema_file"],
+    roles: Path | None = _SO["roles"],
+    urdf: Path | None = _SO["urdf"],
+    joint_offsets: Path | None = _SO["joint_offsets"],
+    gyro_range: float | None = _SO["gyro_range"],
+    action_clip: float | None = _SO["action_clip"],
 ) -> None:
     """Train a monitor on nominal episodes; splits train / validation / calibration by episode."""
     from rapt.cli.robot import episodes_for_training
@@ -83,6 +128,8 @@ def train(
     from rapt.train.trainer import train_model
 
     eps, schema = episodes_for_training(data, mapping, chunk_s, start, end)
+    declared = _declared(eps.dim_names, schema if schema is not None else eps.channels,
+                         schema_file, roles, urdf, joint_offsets, gyro_range, action_clip)  # fmt: skip
     cfg = TrainConfig(max_updates=max_updates, batch_size=batch_size, window=window, lr=lr, seed=seed,
                       device=device)
     split = split_episodes(eps, (1 - cfg.val_fraction - cfg.calib_fraction, cfg.val_fraction,
@@ -98,6 +145,8 @@ def train(
     ckpt = train_model(split.train, split.val, model, cfg, out_dir=out, resume=resume)
     if schema is not None:
         ckpt = ckpt.with_channels(schema)
+    if declared is not None:
+        ckpt = ckpt.with_channels(declared)
     if calibrate:
         ckpt, cal = calibrate_checkpoint(ckpt, split.calib)
     ckpt.save(out)
@@ -138,10 +187,29 @@ def calibrate_cmd(
                                        "YAML, or 'g1' for the built-in Unitree G1 LowState mapping."),
     start: float | None = typer.Option(None, help="With --from-logs: seconds from the log start."),
     end: float | None = typer.Option(None, help="With --from-logs: seconds from the log start."),
+    schema_file: Path | None = _SC["schema_file"],
+    roles: Path | None = _SC["roles"],
+    urdf: Path | None = _SC["urdf"],
+    joint_offsets: Path | None = _SC["joint_offsets"],
+    gyro_range: float | None = _SC["gyro_range"],
+    action_clip: float | None = _SC["action_clip"],
 ) -> None:
     """Refit the gate thresholds on nominal data without retraining."""
     cfg = _gate_config(mode, target_far, k_local, k_global, use_range, warmup, persistence, latch,
                        target_per_hour, cusum)  # fmt: skip
+    schema_given = [o for o, v in (("--schema", schema_file), ("--roles", roles), ("--urdf", urdf),
+                                   ("--joint-offsets", joint_offsets), ("--gyro-range", gyro_range),
+                                   ("--action-clip", action_clip)) if v is not None]  # fmt: skip
+    if from_logs and schema_given:
+        from rapt.errors import ConfigError
+
+        raise ConfigError(f"{', '.join(schema_given)} apply to episode files; for robot logs put "
+                          "'urdf:', 'gyro_range:', 'action_clip:' or 'envelope:' in the mapping")
+    if adapt and schema_given:
+        from rapt.errors import ConfigError
+
+        raise ConfigError(f"{', '.join(schema_given)} change the range gate's envelope; --adapt "
+                          "keeps the existing calibration: recalibrate without --adapt first")
     if from_logs:
         from rapt.cli.robot import run_calibrate_logs
 
@@ -162,6 +230,10 @@ def calibrate_cmd(
 
     ckpt = Checkpoint.load(checkpoint)
     eps = Episodes.load(nominal)
+    declared = _declared(ckpt.dim_names, ckpt.channels or eps.channels, schema_file, roles, urdf,
+                         joint_offsets, gyro_range, action_clip)  # fmt: skip
+    if declared is not None:
+        ckpt = ckpt.with_channels(declared)
     if adapt:
         ckpt, cal = adapt_checkpoint(ckpt, eps)
     else:
