@@ -39,6 +39,12 @@ What a channel means, for the checkpoint's channel schema (:mod:`rapt.channels`)
 field names and converters when omitted), ``group`` (body part for drift and saliency),
 ``envelope`` (declared limits, ``[lo, hi]`` for every name or one pair per name) and ``unit``.
 A source's own ``joints:`` list selects ``sensor_msgs/JointState`` entries by joint name.
+
+Declared envelopes from the robot (:mod:`rapt.envelopes`): ``urdf:`` (a URDF or MJCF, relative
+to the mapping file) gives joint position, velocity and effort channels their limits, matched by
+joint name and converted like the channel (``offset``, ``scale``); ``gyro_range:`` (rad/s) the
+gyro's full-scale range; ``action_clip:`` the policy's clip of the last action. A channel's own
+``envelope`` wins.
 """
 
 from __future__ import annotations
@@ -82,6 +88,9 @@ _TOP_KEYS = {
     "min_segment_steps",
     "clock",
     "envelope",
+    "urdf",
+    "gyro_range",
+    "action_clip",
 }
 KINDS: dict[str, str] = {
     "joint_position": "joint_pos",
@@ -162,6 +171,12 @@ class Mapping:
     envelope: dict[str, tuple[float | None, float | None]] = field(default_factory=dict)
     """Top-level per-name limits; override the sources' ``envelope``."""
     source: str = "<mapping>"
+    urdf: str | None = None
+    """A URDF or MJCF whose joint limits declare the joint channels' envelopes."""
+    gyro_range: float | None = None
+    """The IMU's full-scale range (rad/s): the envelope of ``gyro`` channels."""
+    action_clip: float | None = None
+    """The policy's clip of its raw output: the envelope of ``last_action`` channels."""
 
     @property
     def dim_names(self) -> list[str]:
@@ -193,9 +208,23 @@ class Mapping:
                     hi=hi,
                     unit=s.unit,
                 )
-        return ChannelSchema(
+        schema = ChannelSchema(
             tuple(specs[n] for n in (order or self.dim_names)), source=f"mapping {self.source}"
         )
+        if self.urdf is None and self.gyro_range is None and self.action_clip is None:
+            return schema
+        from rapt.envelopes import apply_limits, read_limits
+
+        # a channel recorded as (raw - offset) * scale gets its limits the same way
+        transforms = {}
+        for s in self.observation:
+            for i, n in enumerate(s.names):
+                off = s.offset[i] if isinstance(s.offset, np.ndarray) else s.offset
+                sc = s.scale[i] if isinstance(s.scale, np.ndarray) else s.scale
+                transforms[n] = (float(off), float(sc))
+        limits = read_limits(self.urdf) if self.urdf is not None else None
+        return apply_limits(schema, limits, transforms=transforms, gyro_range=self.gyro_range,
+                            action_clip=self.action_clip).schema  # fmt: skip
 
     def check_layout(self, dim_names: list[str], action_names: list[str] | None) -> None:
         """Raise ConfigError unless the mapping yields exactly these dimensions (any order)."""
@@ -405,6 +434,31 @@ def _envelope_map(value: Any, source: str) -> dict[str, tuple[float | None, floa
     return {str(k): _limits(v, 1, f"envelope.{k}", source)[0] for k, v in value.items()}
 
 
+def _urdf_path(value: Any, source: str) -> str | None:
+    """``urdf:``, relative to the mapping file's folder; it must exist."""
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value:
+        raise ConfigError(f"{source}: urdf={value!r}; give the path of the robot's URDF or MJCF")
+    p = Path(value).expanduser()
+    if not p.is_absolute() and Path(source).is_file():
+        p = Path(source).parent / p
+    if not p.is_file():
+        raise ConfigError(f"{source}: urdf: {value} not found (looked for {p}); give the path "
+                          "of the robot's URDF or MJCF, absolute or relative to the mapping")
+    return str(p)
+
+
+def _positive_key(d: dict, key: str, source: str) -> float | None:
+    v = d.get(key)
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+        raise ConfigError(f"{source}: {key}={v!r}; give a positive number (gyro_range in rad/s, "
+                          "e.g. 34.9 for +-2000 deg/s; action_clip in the policy's units)")
+    return float(v)
+
+
 def mapping_from_dict(d: Any, source: str = "<mapping>") -> Mapping:
     """Validate a mapping structure; errors name ``source`` and the key."""
     if not isinstance(d, dict):
@@ -431,6 +485,9 @@ def mapping_from_dict(d: Any, source: str = "<mapping>") -> Mapping:
         min_segment_steps=int(d.get("min_segment_steps", 10)),
         clock=d.get("clock", "header"),
         envelope=_envelope_map(d.get("envelope"), source),
+        urdf=_urdf_path(d.get("urdf"), source),
+        gyro_range=_positive_key(d, "gyro_range", source),
+        action_clip=_positive_key(d, "action_clip", source),
         source=source,
     )
     if m.clock not in CLOCKS:
