@@ -11,6 +11,7 @@ at each episode, as offline scoring does. Reported per rate:
 - latency: the wall time from writing a state to receiving its verdict in this process
   (median, p99, p99.9, max), over all scored ticks;
 - loss: states published vs received by rapt serve (its own counter), ticks expected vs scored;
+- watchdog: from an episode's last state to the first stale verdict (limit 1.5 periods, 30 ms);
 - CPU: user + system time of the rapt serve process while streaming / wall time (% of a core);
 - equality: every served verdict against offline scoring (``Monitor.step``) of the same stream
   as served (reset where rapt serve's watchdog reset it, e.g. when the publisher stalled for more
@@ -79,6 +80,10 @@ def run_rate(ckpt: str, eps, rate: float, seconds: float, domain: int) -> dict:
     heard = [h for h in lis.heard if not h.verdict.data_quality.startswith(("stale", "crc"))]
     stale = sum(h.verdict.data_quality.startswith("stale") for h in lis.heard
                 if sent[0].times_ns[0] <= h.sent_ns <= sent[-1].times_ns[-1])
+    # watchdog: from the last state of an episode to the first stale verdict after it
+    stale_at = sorted(h.sent_ns for h in lis.heard if h.verdict.data_quality.startswith("stale"))
+    watchdog = [(next(t for t in stale_at if t > p.times_ns[-1]) - p.times_ns[-1]) / 1e6
+                for p in sent if stale_at and stale_at[-1] > p.times_ns[-1]]
     lagged = [i for i, n in enumerate(eps.dim_names) if n in LAGGED]
     lat, same, rel, scored, resets, steps_seen = [], 0, 0.0, 0, 0, set()
     same_ep, rel_ep = 0, 0.0
@@ -119,6 +124,9 @@ def run_rate(ckpt: str, eps, rate: float, seconds: float, domain: int) -> dict:
         "steps_scored": len(steps_seen), "monitor_resets": resets, "stale_verdicts": stale,
         "latency_ms": {"median": float(np.median(lat)), "p99": float(np.percentile(lat, 99)),
                        "p99.9": float(np.percentile(lat, 99.9)), "max": float(lat.max())},
+        "watchdog_ms": {"median": float(np.median(watchdog)) if watchdog else None,
+                        "max": float(max(watchdog)) if watchdog else None,
+                        "limit": 1.5 * 1000 / 50},
         "cpu_percent": round(100 * (c1 - c0) / (w1 - w0), 1),
         "identical_to_offline_of_served_stream": f"{same}/{scored}", "max_rel_risk_diff": rel,
         "identical_to_offline_of_whole_walks": f"{same_ep}/{scored}",

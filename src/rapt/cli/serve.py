@@ -74,13 +74,15 @@ def sim_serve(
     serve_record: Path | None = typer.Option(None, help="Pass --record to rapt serve."),
     safety: str = typer.Option("off", help="Pass --safety to rapt serve (off, flag, damp)."),
     randomize: bool = typer.Option(True, help="Nominal domain randomisation and sensor noise."),
+    lockstep: bool = typer.Option(False, help="Step on each command's receipt, however long the "
+                                  "policy takes (reproducible under load), instead of real time."),
 ) -> None:
     """The MuJoCo G1 on a DDS bus, its policy as a separate process, optionally rapt serve."""
     from rapt.sim.dds_bridge import SimBusConfig, serve_sim
 
     cfg = SimBusConfig(seconds=seconds, seed=seed, fault=fault, onset_s=onset_s,
                        severity=severity, domain=domain, interface=interface,
-                       randomize=randomize, record=record)
+                       randomize=randomize, record=record, lockstep=lockstep)
     extra = ["--safety", safety] + (["--record", str(serve_record)] if serve_record else [])
     out = serve_sim(cfg, monitor, extra, log=lambda m: console.print(m, highlight=False))
     kids = out.pop("children")

@@ -19,7 +19,10 @@ measurement makes it wrong, so give the rate when you know it.
 
 A forward-dynamics monitor judges (state, action taken after it): the tick waits for the first
 LowCmd_ written at or after the state, for at most ``command_wait`` periods, then scores with the
-previous command (counted as late).
+previous command (counted as late). Ticks waiting for their command queue up in source-time order,
+and a command answers the newest waiting state written before it (older ones are late), so a
+command that reaches this process after the next state, as a busy publisher's can, is still
+paired with the state it answered.
 """
 
 from __future__ import annotations
@@ -39,6 +42,8 @@ from rapt.errors import ConfigError
 SAFETY = ("off", "flag", "damp")
 RATE_PROBE = 3
 """Fewest state intervals measured at the start of a segment when ``state_hz`` is not given."""
+WAKE_NS = 100_000_000
+"""Longest single wait on the bus (100 ms), so that SIGINT/SIGTERM stop the server promptly."""
 
 
 @dataclass(frozen=True)
@@ -176,13 +181,15 @@ class Server:
         self.twist = None
         self.latest_state: np.ndarray | None = None
         self._rec: dict[str, list] = {k: [] for k in ("obs", "act", "tick", "stamp", "risk",
-                                                      "is_anomaly", "data_quality", "t")}
+                                                      "is_anomaly", "data_quality", "t", "late")}
         self._reset_stream()
 
     # ---- state ------------------------------------------------------------------------
     def _reset_stream(self) -> None:
         self.in_gap = True
-        self.pending: _Pending | None = None
+        self.pending: deque[_Pending] = deque()
+        self.early: deque[tuple[int, np.ndarray]] = deque(maxlen=16)
+        """Commands that answered no waiting state yet (one may arrive before its state)."""
         self.count = 0
         self.every = self._every(self.cfg.state_hz) if self.cfg.state_hz else None
         self.probe: list[int] = []
@@ -228,16 +235,16 @@ class Server:
     def _flag(self, quality: str, tick: int = 0, stamp: int = 0) -> None:
         """A verdict for input that could not be scored: never nominal."""
         self._publish(tick=tick, stamp=stamp, quality=quality)
-        self._record(None, None, tick, stamp, math.inf, True, quality, 0)
+        self._record(None, None, tick, stamp, math.inf, True, quality, 0, False)
 
-    def _record(self, obs, act, tick, stamp, risk, anomaly, quality, t) -> None:
+    def _record(self, obs, act, tick, stamp, risk, anomaly, quality, t, late) -> None:
         if self.cfg.record is None:
             return
         r = self._rec
         r["obs"].append(None if obs is None else obs.copy())
         r["act"].append(None if act is None else act.copy())
         for k, v in (("tick", tick), ("stamp", stamp), ("risk", risk), ("is_anomaly", anomaly),
-                     ("data_quality", quality), ("t", t)):
+                     ("data_quality", quality), ("t", t), ("late", late)):
             r[k].append(v)
 
     def _raise_alarm(self, risk: float, reason: str) -> None:
@@ -289,11 +296,14 @@ class Server:
         self.count += 1
         if (self.count - 1) % self.every:
             return  # between monitor ticks (a state stream faster than the monitor)
-        if self.pending is not None:
-            self._score_held(now, late=True)
-        self.pending = _Pending(rec, stamp, now)
+        self.pending.append(_Pending(rec, stamp, now))
         if not self.layout.needs_lowcmd:
-            self._score(None, now)
+            return self._score(None, now)
+        later = [(ts, c) for ts, c in self.early if ts >= stamp]  # written after this state
+        self.early.clear()
+        if later:
+            self._answer(*later[0], now)
+            self.early.extend(later[1:])
 
     def _on_lowcmd(self, payload: bytes, stamp: int, now: int) -> None:
         from rapt.serve import codec, idl
@@ -307,15 +317,27 @@ class Server:
             self.stats.bad_messages += 1  # the robot drops it too
             return
         self.last_cmd, self.last_cmd_ns = rec, now
-        if self.pending is not None and stamp >= self.pending.stamp_ns:
-            self._score(rec, now)
+        if not self._answer(stamp, rec, now):
+            self.early.append((stamp, rec))
+
+    def _answer(self, stamp: int, cmd: np.ndarray, now: int) -> bool:
+        """Score the newest waiting state written at or before the command ``stamp`` with it
+        (older waiting states with the previous command); False if no waiting state is that old."""
+        answered = [p for p in self.pending if p.stamp_ns <= stamp]
+        if not answered:
+            return False
+        while self.pending and self.pending[0] is not answered[-1]:
+            self._score_held(now, late=True)  # older states no command answered
+        if self.pending:
+            self._score(cmd, now)
+        return True
 
     def _score_held(self, now: int, late: bool) -> None:
-        """Score the pending tick with the previous command (none answered in time)."""
+        """Score the oldest pending tick with the previous command (none answered in time)."""
         stale_ns = self.cfg.stale_after * self.period_ns
-        p = self.pending
+        p = self.pending[0]
         if self.last_cmd is None or now - self.last_cmd_ns > stale_ns:
-            self.pending = None
+            self.pending.clear()
             since = "yet" if self.last_cmd is None else f"for {(now - self.last_cmd_ns) / 1e6:.0f} ms"
             self.stats.stale_verdicts += 1
             self.in_gap = True
@@ -323,10 +345,12 @@ class Server:
                               "commands (is the policy running on this domain?)",
                               int(p.state["tick"]), p.stamp_ns)
         self.stats.late_commands += late
-        self._score(self.last_cmd, now)
+        self._score(self.last_cmd, now, late=late)
 
-    def _score(self, cmd: np.ndarray | None, now: int) -> None:
-        p, self.pending = self.pending, None
+    def _score(self, cmd: np.ndarray | None, now: int, late: bool = False) -> None:
+        """Score the pending tick with ``cmd``; ``late``: no command answered it in time, ``cmd``
+        is the previous one (recorded, so that a comparison can leave the tick out)."""
+        p = self.pending.popleft()
         tick = int(p.state["tick"])
         if self.layout.needs_command and self.twist is None:
             return self._flag("stale: no rt/cmd_vel yet; this monitor needs the velocity command",
@@ -342,7 +366,7 @@ class Server:
         self._publish(tick=tick, stamp=p.stamp_ns, t=v.t, risk=v.risk, anomaly=v.is_anomaly,
                       warmup=v.warmup, gates=v.gates, triggered=v.triggered, quality=quality,
                       step_us=us)
-        self._record(obs, act, tick, p.stamp_ns, v.risk, v.is_anomaly, quality, v.t)
+        self._record(obs, act, tick, p.stamp_ns, v.risk, v.is_anomaly, quality, v.t, late)
         if time.monotonic_ns() - p.recv_ns > self.period_ns:
             s.deadline_misses += 1
         if v.is_anomaly and not self.latched and self.cfg.safety != "off":
@@ -367,11 +391,12 @@ class Server:
         while True:
             now = time.monotonic_ns()
             deadlines = [max(next_stale, self.last_state_ns + stale_ns)]
-            if self.pending is not None:
-                deadlines.append(self.pending.recv_ns + wait_ns)
+            if self.pending:
+                deadlines.append(self.pending[0].recv_ns + wait_ns)
             if end is not None:
                 deadlines.append(end)
-            self.ws.wait(max(0, min(deadlines) - now))
+            # at most WAKE_NS in C: Python runs a signal handler (stop()) only between calls
+            self.ws.wait(min(WAKE_NS, max(0, min(deadlines) - now)))
             if self.guard.read():
                 break
             now = time.monotonic_ns()
@@ -390,7 +415,7 @@ class Server:
                 elif isinstance(data, idl.Twist_):
                     self.twist = data
             now = time.monotonic_ns()
-            if self.pending is not None and now - self.pending.recv_ns >= wait_ns:
+            while self.pending and now - self.pending[0].recv_ns >= wait_ns:
                 self._score_held(now, late=True)
             silence = now - self.last_state_ns
             if silence > stale_ns and now >= next_stale:
@@ -418,7 +443,7 @@ class Server:
             "obs": np.array([r["obs"][i] for i in scored], np.float32),
             "actions": np.array([r["act"][i] for i in scored], np.float32),
             "scored": np.array(scored, np.int64),
-            **{k: np.array(r[k]) for k in ("tick", "stamp", "risk", "is_anomaly", "t")},
+            **{k: np.array(r[k]) for k in ("tick", "stamp", "risk", "is_anomaly", "t", "late")},
             "data_quality": np.array(r["data_quality"], dtype=str),
         }
         path = Path(self.cfg.record)

@@ -9,8 +9,11 @@ Three processes talk only through Cyclone DDS, as on a G1 with Unitree SDK 2::
 - The simulator is :class:`rapt.sim.rollout.Simulator` with a per-step hook: it publishes what the
   sensors report (after any injected fault), then waits for the next LowCmd_ on the bus and
   applies it (the in-process policy's own action is discarded). A damping LowCmd_ (kp 0) sets the
-  PD gains to it, as the motor drivers would. It runs in real time (50 Hz) and lock-steps with
-  the command (at most ``command_timeout_s`` per step, then the previous command is held).
+  PD gains to it, as the motor drivers would. It runs in real time (50 Hz) and waits for the
+  command (at most ``command_timeout_s`` per step, then the previous command is held). With
+  ``lockstep`` it waits for every command however long the policy takes (up to
+  ``start_timeout_s``), and the served monitor waits as long: each state is then paired with the
+  command that answered it, whatever the machine's load (tests, reproducible recordings).
 - The LowState_ IMU quaternion carries the sensed tilt with zero yaw (the policy and the monitor
   use only projected gravity); ``tick`` is the simulation time in ms; the CRC is filled.
 - The policy node runs the same pretrained ONNX policy from LowState_ and Twist_ alone; on
@@ -47,6 +50,9 @@ class SimBusConfig:
     """LowState_ readers to wait for before starting (the policy node, plus rapt serve)."""
     start_timeout_s: float = 60.0
     command_timeout_s: float = 0.2
+    """Real time: how long a step waits for its LowCmd_ before holding the previous one."""
+    lockstep: bool = False
+    """Step strictly on command receipt: wait for each LowCmd_ (up to ``start_timeout_s``)."""
     randomize: bool = True
     record: Path | None = None
 
@@ -77,6 +83,7 @@ def run_sim(cfg: SimBusConfig, log=print) -> dict:
                 f"{cfg.start_timeout_s:.0f} s; is the policy node running on domain {cfg.domain}?")
         time.sleep(0.01)
     log(f"rapt sim serve: {cfg.readers} reader(s) matched; running {cfg.seconds:g} s, fault {cfg.fault}")
+    wait_s = cfg.start_timeout_s if cfg.lockstep else cfg.command_timeout_s
     st = {"held": 0, "silent": 0.0, "damping_steps": 0, "start": None, "last": None, "gains": None}
 
     def hook(info):
@@ -89,7 +96,7 @@ def run_sim(cfg: SimBusConfig, log=print) -> dict:
         dds.take_raw(cmd_r)  # anything older than this state answers an earlier one
         twist_w.write(twist_from_command(info.obs[[col["cmd_vx"], col["cmd_vy"], col["cmd_yaw"]]]))
         dds.write_raw(state_w, codec.encode(idl.LowState_, lowstate_from_obs(info.obs, col, info.t * 20)))
-        deadline = time.monotonic() + cfg.command_timeout_s
+        deadline = time.monotonic() + wait_s
         got = None
         while got is None and time.monotonic() < deadline:
             ws.wait(int((deadline - time.monotonic()) * 1e9))
@@ -99,8 +106,8 @@ def run_sim(cfg: SimBusConfig, log=print) -> dict:
                     got = rec
         if got is None:
             st["held"] += 1
-            st["silent"] += cfg.command_timeout_s
-            if st["last"] is None or st["silent"] > 1.0:
+            st["silent"] += wait_s
+            if st["last"] is None or st["silent"] > 1.0 or cfg.lockstep:
                 log(f"rapt sim serve: no rt/lowcmd for {st['silent']:.1f} s; stopping")
                 return HookResponse(stop=True)
             got = st["last"]
@@ -126,7 +133,7 @@ def run_sim(cfg: SimBusConfig, log=print) -> dict:
         Path(cfg.record).parent.mkdir(parents=True, exist_ok=True)
         np.savez(cfg.record, obs=rec.obs, actions=rec.actions, step_labels=rec.step_labels,
                  ticks=np.arange(rec.obs.shape[0]) * 20, **{k: v for k, v in summary.items()
-                                                          if k in ("onset", "fall_step")})
+                                                          if k in ("onset", "fall_step", "held_commands")})
     return summary
 
 
@@ -185,12 +192,16 @@ def serve_sim(cfg: SimBusConfig, monitor: Path | None = None, serve_args: list[s
     """Start the policy node (and ``rapt serve`` when ``monitor`` is given), run, stop them."""
     bus_args = ["--domain", str(cfg.domain)] + (["--interface", cfg.interface] if cfg.interface else [])
     kids = {"policy": _child(["-m", "rapt.sim.dds_bridge", "policy", *bus_args])}
-    # the simulator lock-steps with the policy's command (up to command_timeout_s): let the
-    # served monitor wait as long for it, so that it pairs each state with the applied command
-    wait = cfg.command_timeout_s * CONTROL_HZ
+    # the simulator waits for the policy's command (up to command_timeout_s, or as long as it
+    # takes in lockstep): let the served monitor wait as long for it, so that it pairs each state
+    # with the applied command, and not call the stream stale while the simulator waits
+    wait_s = cfg.start_timeout_s if cfg.lockstep else cfg.command_timeout_s
+    wait = wait_s * CONTROL_HZ
+    stale = ["--stale-after", str(wait + 1)] if cfg.lockstep else []
     if monitor is not None:
         kids["serve"] = _child(["-m", "rapt.cli.main", "serve", str(monitor), "--dds", *bus_args,
-                                "--state-hz", str(CONTROL_HZ), "--command-wait", str(wait), *serve_args])
+                                "--state-hz", str(CONTROL_HZ), "--command-wait", str(wait),
+                                *stale, *serve_args])
     cfg = SimBusConfig(**{**vars(cfg), "readers": 1 + (monitor is not None)})
     try:
         summary = run_sim(cfg, log=log)
