@@ -106,11 +106,12 @@ def test_http_error_never_shows_key_and_falls_back(stub, monkeypatch):
 
 def test_timeout_is_enforced_off_the_caller_thread(stub):
     """A slow server trips the timeout; diagnose_async returns a future at once."""
-    _Stub.delay, _Stub.answer = 1.5, '{"ranking": [{"id": 1}]}'
-    prov = make_provider("openai", model="m", base_url=stub, timeout=0.3)
+    _Stub.delay, _Stub.answer = 4.0, '{"ranking": [{"id": 1}]}'
+    prov = make_provider("openai", model="m", base_url=stub, timeout=1.5)
     t0 = time.monotonic()
     fut = diagnose_async(EVIDENCE, prov)
-    assert time.monotonic() - t0 < 0.1
+    # well before the timeout, so a call that blocked the caller fails even on a busy machine
+    assert time.monotonic() - t0 < 1.0
     res = fut.result(timeout=10)
     assert res["fallback"] == res["classifier"] and "timeout" in res["notes"][0]
 
