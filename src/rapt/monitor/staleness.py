@@ -10,7 +10,23 @@ Run counter per channel (one stream)::
 
     obs[t]      1.0  1.0  1.0  2.0  2.0
     run[j]       0    1    2    0    1     steps unchanged since the value last changed
-    flagged     run[j] > limit_[j]
+    over        run[j] > limit_[j]
+
+A robot lying still is not a frozen sensor. What tells them apart is the channel's nominal
+behaviour, measured by ``fit``:
+
+* a **noisy** channel (an IMU axis, a float reading with sensor noise) never repeated a value
+  for long in nominal data and does not come back to the values it had (its changes give new
+  values): bit-identical repeats beyond its limit are a frozen sensor, alone;
+* a **steady** channel (encoder counts, a rounded CSV column, a velocity that reads exactly 0 at
+  rest, a held command) did hold still or moved between recurring levels: holding still is
+  normal for it, so beyond its limit it is flagged only while most of the other steady channels
+  are moving (spread over more than a few of their nominal quanta, the smallest change they
+  made in nominal data: one joint stuck while the robot moves), or when no noisy channel exists
+  to tell rest from a frozen input and every channel is frozen at once.
+
+A still robot keeps its noisy channels changing (sensor noise) and its steady channels still
+together: nothing is flagged. A frozen stream repeats bit-identical values on its noisy channels.
 
 Channels that never changed within a whole calibration episode (constant by design) have no
 limit: they are never flagged.
@@ -26,7 +42,19 @@ import numpy as np
 from rapt.data.episodes import Episodes
 from rapt.errors import ConfigError, NotFittedError
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""Version 1 (no ``noisy``) still loads: every channel is then treated as noisy, as it was."""
+STEADY_RUN = 10
+"""A channel that held a value for more steps than this in nominal data is steady."""
+STEADY_RECURRENCE = 0.5
+"""A channel whose nominal values come back (share of changes to a value seen before) above
+this is steady (quantised)."""
+MOVING_WINDOW = 10
+"""Steps over which a steady channel's spread tells motion from rest."""
+MOVING_QUANTA = 3.0
+"""A steady channel whose values spread over more than this many of its nominal quanta (its
+smallest nominal change) within :data:`MOVING_WINDOW` steps is moving; sensor noise at rest
+flips it by one or two."""
 
 
 def longest_unchanged_run(x: np.ndarray, atol: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -51,6 +79,34 @@ def longest_unchanged_run(x: np.ndarray, atol: float = 0.0) -> tuple[np.ndarray,
         cur = np.where(row, cur + 1, 0)
         np.maximum(runs, cur, out=runs)
     return runs, same.all(axis=0)
+
+
+def quantum(x: np.ndarray, atol: float = 0.0) -> np.ndarray:
+    """Per channel (D,): its smallest typical change (5th percentile of the non-zero steps)."""
+    d = np.abs(np.diff(np.asarray(x, dtype=np.float64), axis=0))
+    out = np.zeros(d.shape[1])
+    for j in range(d.shape[1]):
+        v = d[:, j][np.isfinite(d[:, j]) & (d[:, j] > atol)]
+        out[j] = float(np.percentile(v, 5)) if v.size else 0.0
+    return out
+
+
+def recurrence(x: np.ndarray, atol: float = 0.0) -> np.ndarray:
+    """Per channel (D,): the share of value changes that return to a value seen before.
+
+    Near 0 for a continuous noisy reading (each change gives a new value); high for encoder
+    counts, rounded logs or a signal moving between a few levels.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if x.shape[0] < 2:
+        return np.zeros(x.shape[1])
+    changed = np.vstack([np.ones((1, x.shape[1]), bool), np.abs(np.diff(x, axis=0)) > atol])
+    out = np.zeros(x.shape[1])
+    for j in range(x.shape[1]):
+        v = x[changed[:, j], j]
+        v = v[np.isfinite(v)]
+        out[j] = 1.0 - np.unique(v).size / v.size if v.size > 1 else 0.0
+    return out
 
 
 class StalenessGuard:
@@ -81,7 +137,8 @@ class StalenessGuard:
 
     # ------------------------------------------------------------------ fitting
     def fit(self, episodes: Episodes) -> StalenessGuard:
-        """Measure each channel's longest unchanged run on nominal ``episodes``; returns self."""
+        """Measure each channel's longest unchanged run on nominal ``episodes``, and whether it
+        is noisy or steady (module docstring); returns self."""
         d = episodes.obs_dim
         runs = np.zeros(d, np.int64)
         exempt = np.zeros(d, bool)
@@ -89,13 +146,32 @@ class StalenessGuard:
             r, whole = longest_unchanged_run(o, self.atol)
             np.maximum(runs, r, out=runs)
             exempt |= whole
-        self._set(list(episodes.dim_names), runs, exempt)
+        allx = np.concatenate(list(episodes.obs)) if len(episodes) else np.zeros((0, d))
+        rec = recurrence(allx, self.atol)
+        noisy = (runs <= STEADY_RUN) & (rec <= STEADY_RECURRENCE)
+        steps = [quantum(o, self.atol) for o in episodes.obs if o.shape[0] > 1]
+        q = np.min(np.where(np.stack(steps) > 0, np.stack(steps), np.inf), axis=0) if steps else 0
+        self._set(list(episodes.dim_names), runs, exempt, noisy, np.where(np.isfinite(q), q, 0))
         return self
 
-    def _set(self, dim_names: list[str], runs: np.ndarray, exempt: np.ndarray) -> None:
+    def _set(
+        self,
+        dim_names: list[str],
+        runs: np.ndarray,
+        exempt: np.ndarray,
+        noisy: np.ndarray | None = None,
+        quanta: np.ndarray | None = None,
+    ) -> None:
         self.dim_names_ = dim_names
         self.max_run_ = runs
         self.exempt_ = exempt
+        self.noisy_ = np.ones(len(dim_names), bool) if noisy is None else np.asarray(noisy, bool)
+        """(D,) channels whose bit-identical repeats alone mean a frozen sensor."""
+        self._steady = ~self.noisy_ & ~exempt
+        self.quantum_ = np.zeros(len(dim_names)) if quanta is None else np.asarray(quanta, float)
+        """(D,) each channel's smallest typical nominal change (its resolution)."""
+        self._hist = np.zeros((MOVING_WINDOW, len(dim_names)))
+        self._n_hist = 0
         limit = np.ceil(self.margin * runs).astype(np.int64) + self.extra_steps
         self.limit_ = np.where(exempt, np.iinfo(np.int64).max, limit)
         d = len(dim_names)
@@ -116,6 +192,7 @@ class StalenessGuard:
         """Start a new episode: forget the previous value and timestamp."""
         self._check_fitted()
         self._run[:] = 0
+        self._n_hist = 0
         self.frozen[:] = False
         self._has_prev = False
         self._last_ts = None
@@ -142,7 +219,10 @@ class StalenessGuard:
             self._run *= self._same  # a change restarts the run at 0
         self._prev[:] = x
         self._has_prev = True
+        self._hist[self._n_hist % MOVING_WINDOW] = x
+        self._n_hist += 1
         np.greater(self._run, self.limit_, out=self.frozen)
+        self.frozen &= self.noisy_ | self._steady_frozen(self.frozen)
         if reason is None and self.frozen.any():
             idx = np.flatnonzero(self.frozen)
             j = int(idx[0])
@@ -153,6 +233,21 @@ class StalenessGuard:
                 f"(limit {int(self.limit_[j])}){more}"
             )
         return reason
+
+    def _steady_frozen(self, over: np.ndarray) -> np.ndarray | bool:
+        """Which steady channels past their limit count as frozen (module docstring)."""
+        cand = over & self._steady
+        if not cand.any():
+            return False
+        others = int(self._steady.sum()) - 1
+        recent = self._hist[: min(self._n_hist, MOVING_WINDOW)]
+        spread = recent.max(axis=0) - recent.min(axis=0)
+        moving = int(np.sum(self._steady & (spread > MOVING_QUANTA * self.quantum_)))
+        if others > 0 and moving > 0.5 * others:  # the rest of the robot moves, this one not
+            return cand
+        if not (self.noisy_ & ~self.exempt_).any() and bool(over[~self.exempt_].all()):
+            return cand  # nothing noisy to tell rest from a frozen input, and all of it froze
+        return False
 
     def _check_timestamp(self, timestamp: float | None) -> str | None:
         if timestamp is None:
@@ -180,12 +275,14 @@ class StalenessGuard:
             "dim_names": list(self.dim_names_),
             "max_run": [int(r) for r in self.max_run_],
             "exempt": [bool(e) for e in self.exempt_],
+            "noisy": [bool(e) for e in self.noisy_],
+            "quantum": [float(q) for q in self.quantum_],
         }
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> StalenessGuard:
         """Rebuild a fitted guard; raises ConfigError naming the bad field."""
-        if not isinstance(d, dict) or d.get("version") != FORMAT_VERSION:
+        if not isinstance(d, dict) or d.get("version") not in (1, FORMAT_VERSION):
             got = d.get("version") if isinstance(d, dict) else type(d).__name__
             raise ConfigError(
                 f"staleness guard: version {got!r} is not supported (expected {FORMAT_VERSION}); "
@@ -196,6 +293,8 @@ class StalenessGuard:
             names = [str(n) for n in d["dim_names"]]
             runs = np.asarray(d["max_run"], dtype=np.int64)
             exempt = np.asarray(d["exempt"], dtype=bool)
+            noisy = None if d.get("noisy") is None else np.asarray(d["noisy"], dtype=bool)
+            quanta = None if d.get("quantum") is None else np.asarray(d["quantum"], dtype=float)
         except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(f"staleness guard: bad or missing field ({exc!r})") from exc
         if runs.shape != (len(names),) or exempt.shape != (len(names),) or (runs < 0).any():
@@ -203,5 +302,11 @@ class StalenessGuard:
                 f"staleness guard: max_run {runs.shape} and exempt {exempt.shape} must be "
                 f"non-negative with one entry per dim_name ({len(names)})"
             )
-        guard._set(names, runs, exempt)
+        for key, arr in (("noisy", noisy), ("quantum", quanta)):
+            if arr is not None and arr.shape != (len(names),):
+                raise ConfigError(
+                    f"staleness guard: {key} {arr.shape} must have one entry per dim_name "
+                    f"({len(names)})"
+                )
+        guard._set(names, runs, exempt, noisy, quanta)
         return guard
