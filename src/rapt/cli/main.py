@@ -152,6 +152,10 @@ def train(
     ckpt.save(out)
     console.print(f"best validation NLL {ckpt.train_config['best_val_nll']:.4f} after "
                   f"{ckpt.train_config['updates']} updates; checkpoint written to {out}")
+    if calibrate and schema is not None:  # robot logs: does train's own calibration hold?
+        from rapt.cli.robot import report_log_calibration
+
+        report_log_calibration(ckpt, split)
 
 
 @app.command("calibrate")
@@ -187,6 +191,8 @@ def calibrate_cmd(
                                        "YAML, or 'g1' for the built-in Unitree G1 LowState mapping."),
     start: float | None = typer.Option(None, help="With --from-logs: seconds from the log start."),
     end: float | None = typer.Option(None, help="With --from-logs: seconds from the log start."),
+    chunk_s: float | None = typer.Option(None, help="With --from-logs: piece length in seconds for "
+                                         "the cross-validated alarm count (default 10)."),
     schema_file: Path | None = _SC["schema_file"],
     roles: Path | None = _SC["roles"],
     urdf: Path | None = _SC["urdf"],
@@ -218,12 +224,14 @@ def calibrate_cmd(
 
             raise ConfigError("--adapt and --observed-range apply to episode files; for robot logs "
                               "use 'rapt calibrate-logs'")
-        return run_calibrate_logs(checkpoint, [nominal], mapping, cfg, out=out, start=start, end=end)
-    if mapping is not None or start is not None or end is not None:
+        return run_calibrate_logs(checkpoint, [nominal], mapping, cfg, out=out, start=start, end=end,
+                                  chunk_s=10.0 if chunk_s is None else chunk_s)
+    if mapping is not None or start is not None or end is not None or chunk_s is not None:
         from rapt.errors import ConfigError
 
-        raise ConfigError("--mapping, --start and --end read robot logs; add --from-logs (NOMINAL "
-                          "is then an MCAP / bag / CSV log) or leave them out for episode files")
+        raise ConfigError("--mapping, --start, --end and --chunk-s read robot logs; add --from-logs "
+                          "(NOMINAL is then an MCAP / bag / CSV log) or leave them out for episode "
+                          "files")
     from rapt.checkpoint import Checkpoint
     from rapt.data import Episodes
     from rapt.monitor.calibrate import adapt_checkpoint, calibrate_checkpoint
@@ -303,6 +311,10 @@ def info(checkpoint: Path = typer.Argument(..., help="Checkpoint directory.")) -
                           f"k_local {cfg['k_local']}, k_global {cfg['k_global']}, "
                           f"range {'on' if cfg['use_range'] else 'off'}, risk scale "
                           f"{c['risk_scale']:.3f}")
+        if rep.get("deployment"):  # written by calibration on robot logs
+            from rapt.cli.robot import deployment_line
+
+            console.print(deployment_line(rep["deployment"]), highlight=False)
     if ck.channels is not None:
         declared = sum(1 for x in ck.channels.channels if x.has_envelope)
         console.print(f"channels: {ck.channels.source}, {declared} of {len(ck.channels)} with a "

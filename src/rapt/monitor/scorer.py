@@ -164,7 +164,17 @@ class _NllScorer:
     def score_episodes(
         self, episodes: Episodes, batch_size: int = 256
     ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """Offline scores of every episode: a list of (scores (T, D), obs (T, D), valid (T,))."""
+        """Offline scores of every episode: a list of (scores (T, D), obs (T, D), valid (T,)).
+
+        BLAS threads as :func:`rapt._threads.choose_threads` says (one for the small presets:
+        on a busy 2-core machine two threads cost 20 times the CPU time, docs/reliability.md)."""
+        from rapt._threads import blas_threads, choose_threads
+        from rapt.model.config import parameter_count
+
+        with blas_threads(choose_threads(None, parameter_count(self.cfg)).n):
+            return self._score_episodes(episodes, batch_size)
+
+    def _score_episodes(self, episodes: Episodes, batch_size: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         self.check_layout(episodes)
         out = []
         for start in range(0, len(episodes), batch_size):

@@ -36,13 +36,17 @@ class TrainConfig:
     grad_clip: float = 1.0
     input_noise: float = 0.05
     """Std of Gaussian noise added to the normalised input (denoising)."""
+    input_dropout: float = 0.0
+    """Probability of zeroing each normalised input value during training (inverted dropout on
+    the input; the network itself has no dropout layers, so the deployed model is unchanged)."""
     eval_every: int = 100
     """Updates between validation passes."""
     patience: int = 5
     """Validation passes without improvement before stopping early."""
     seed: int = 0
     threads: int = 0
-    """torch intra-op threads (0 keeps torch's default)."""
+    """torch intra-op threads; 0 lets :func:`rapt._threads.choose_threads` choose (``RAPT_THREADS``
+    or ``OMP_NUM_THREADS`` where set, one thread for a small model)."""
     device: str = "auto"
     """``auto`` (CUDA when available, else CPU), ``cpu``, ``cuda`` or ``cuda:N``."""
     amp: bool = True
@@ -60,6 +64,13 @@ class TrainConfig:
             raise ConfigError(f"start_fraction={self.start_fraction}; must be in [0, 1]")
         if self.lr <= 0:
             raise ConfigError(f"lr={self.lr}; must be > 0")
+        if self.threads < 0:
+            raise ConfigError(f"threads={self.threads}; use 0 (let rapt choose) or a count >= 1")
+        if not 0.0 <= self.input_dropout < 1.0:
+            raise ConfigError(f"input_dropout={self.input_dropout}; must be in [0, 1), e.g. 0.1")
+        if self.input_noise < 0 or self.weight_decay < 0:
+            raise ConfigError(f"input_noise={self.input_noise}, weight_decay={self.weight_decay}; "
+                              "must be >= 0")
         if not (0 < self.val_fraction < 1 and 0 < self.calib_fraction < 1):
             raise ConfigError("val_fraction and calib_fraction must be in (0, 1)")
 
@@ -79,5 +90,7 @@ class TrainConfig:
         return TrainConfig.from_dict({k: v for k, v in record.items() if k not in RUN_RESULT_KEYS})
 
 
-RUN_RESULT_KEYS = ("device_used", "stopped_early", "updates", "best_val_nll")
-"""What ``train_model`` records next to the config in a checkpoint's ``train`` entry."""
+RUN_RESULT_KEYS = ("device_used", "stopped_early", "updates", "best_val_nll", "threads_used",
+                   "threads_reason", "fit", "capacity", "heldout_cv")
+"""What ``train_model`` (and ``rapt train``) record next to the config in a checkpoint's ``train``
+entry. Checkpoints written before ``threads_used``, ``fit``, ``capacity`` and ``heldout_cv`` lack them."""

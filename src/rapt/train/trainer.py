@@ -9,13 +9,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from rapt._threads import apply_threads, choose_threads
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
 from rapt.data.normalize import Normalizer
 from rapt.errors import DataError
-from rapt.model.config import ModelConfig
+from rapt.model.config import ModelConfig, parameter_count
 from rapt.model.network import RaptNet, gaussian_nll
 from rapt.train.config import TrainConfig
+from rapt.train.report import fit_report
 from rapt.train.state import load_state, save_state
 from rapt.train.windows import WindowSampler
 
@@ -70,6 +72,21 @@ def evaluate_nll(net: RaptNet, data: tuple[torch.Tensor, torch.Tensor, torch.Ten
     return total / max(count, 1.0)
 
 
+FIT_EPISODES = 64
+"""Training episodes (an evenly spaced subset of longer sets) on which the training NLL is taken."""
+
+
+def _fit_subset(eps: Episodes) -> Episodes:
+    if len(eps) <= FIT_EPISODES:
+        return eps
+    return eps.select(np.linspace(0, len(eps) - 1, FIT_EPISODES).round().astype(int))
+
+
+def _drop_inputs(x: torch.Tensor, p: float) -> torch.Tensor:
+    keep = (torch.rand_like(x) >= p).to(x.dtype)
+    return x * keep / (1.0 - p)
+
+
 def train_model(
     train: Episodes,
     val: Episodes,
@@ -91,8 +108,9 @@ def train_model(
     if dynamics and (train.actions is None or val.actions is None):
         raise DataError(f"{train.source}: forward dynamics needs actions in the training data")
     torch.manual_seed(cfg.seed)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    n_params = parameter_count(model_cfg)
+    threads = choose_threads(cfg.threads, n_params)
+    apply_threads(threads.n)
     rng = np.random.default_rng(cfg.seed)
     obs_norm = Normalizer.fit(train.obs)
     act_norm = Normalizer.fit(train.actions) if train.actions is not None else None
@@ -124,6 +142,8 @@ def train_model(
             x, y, m = (torch.from_numpy(a).to(device) for a in sampler.sample(rng, cfg.batch_size))
             if cfg.input_noise > 0:
                 x = x + cfg.input_noise * torch.randn_like(x)
+            if cfg.input_dropout > 0:
+                x = _drop_inputs(x, cfg.input_dropout)
             with torch.autocast("cuda", dtype=torch.bfloat16, enabled=amp):
                 mu, lv, _ = net(x)
             nll = gaussian_nll(y, mu.float(), lv.float()).mean(-1)
@@ -150,6 +170,13 @@ def train_model(
             last = info["history"][-1]["val_nll"] if info["history"] else float("nan")
             bar.update(task, completed=info["update"],
                        losses=f"train {running:.3f}  val {last:.3f}  best {info['best_val']:.3f}")
+    # the training NLL as the validation NLL is taken: best weights, whole episodes, zero state
+    net.load_state_dict(best)
+    fz, fza = _normalised(_fit_subset(train), obs_norm, act_norm)
+    train_nll = evaluate_nll(net, _padded(WindowSampler(fz, fza, dynamics, cfg.window, cfg.burn_in, 0.0)))
+    val_nll = info["best_val"] if math.isfinite(info["best_val"]) else evaluate_nll(net, val_data)
+    fit = fit_report(train_nll, val_nll, int(sampler.lengths.sum()), train.dt, n_params,
+                     int(sampler.lengths.sum()) * train.obs_dim)
     weights = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in best.items()}
     return Checkpoint(
         model=model_cfg,
@@ -161,6 +188,7 @@ def train_model(
         dt=train.dt,
         history=info["history"],
         train_config={**cfg.to_dict(), "device_used": str(device), "stopped_early": info["bad_evals"] >= cfg.patience,
-                      "updates": info["update"], "best_val_nll": info["best_val"]},
+                      "updates": info["update"], "best_val_nll": info["best_val"],
+                      "threads_used": threads.n, "threads_reason": threads.reason, "fit": fit},
         channels=train.channels,
     )

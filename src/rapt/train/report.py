@@ -1,0 +1,54 @@
+"""How well the trained model generalises: training against validation NLL, and the warning.
+
+Both NLLs are measured the same way, on whole episodes run from a zero state as deployed, with
+the best (restored) weights and no input noise, in nats per dimension per step. The gap
+``val - train`` is what the model learnt about its own training episodes that does not carry to
+new ones. Torch-free, so the CLI and ``rapt info`` can read it from a checkpoint.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+OVERFIT_GAP_NATS = 1.0
+"""Validation NLL this far above the training NLL (nats per dimension per step) is warned about.
+
+Measured (docs/core.md, "Capacity and regularisation on minutes of data"): models that generalise
+end within 0.5 nats, with held-out false alarms near their calibration; the arm's memorising
+model ended 5.7 nats apart. One nat per dimension is a held-out likelihood e times lower on every
+channel at every step: the score scale the gates calibrate on is then set by chance features of a
+few minutes of data, and held-out segments alarm far above the promise."""
+
+
+def _minutes(steps: int, dt: float) -> str:
+    m = steps * dt / 60.0
+    return f"{m:.1f} min" if m >= 0.95 else f"{steps * dt:.0f} s"
+
+
+def fit_report(train_nll: float, val_nll: float, train_steps: int, dt: float,
+               parameters: int, values: int) -> dict[str, Any]:  # fmt: skip
+    """The fit record stored in the checkpoint's training entry (``train_config["fit"]``).
+
+    ``values`` is the number of training numbers (steps x observation dimensions), set against
+    ``parameters``. A ``warning`` is present when the gap exceeds :data:`OVERFIT_GAP_NATS`.
+    """
+    gap = val_nll - train_nll
+    rep: dict[str, Any] = {
+        "train_nll": train_nll,
+        "val_nll": val_nll,
+        "gap_nats": gap,
+        "gap_threshold_nats": OVERFIT_GAP_NATS,
+        "train_minutes": train_steps * dt / 60.0,
+        "parameters": parameters,
+        "train_values": values,
+    }
+    if not math.isfinite(gap) or gap > OVERFIT_GAP_NATS:
+        rep["warning"] = (
+            f"validation NLL {val_nll:.2f} vs training {train_nll:.2f} (gap {gap:.1f} nats per "
+            f"dimension per step, above {OVERFIT_GAP_NATS:g}): the model memorised its "
+            f"{_minutes(train_steps, dt)} of training data ({parameters:,} parameters for "
+            f"{values:,} training values) and will flag new nominal data; use --preset auto (sized "
+            "to the data), a smaller preset, or record more nominal data"
+        )
+    return rep
