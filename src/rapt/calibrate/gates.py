@@ -83,6 +83,12 @@ class GateConfig:
     """Fraction of a declared envelope's width added on both sides (sensor noise, limit compliance)."""
     range_share: float = 0.2
     """``per_hour`` mode: fraction of the per-hour budget given to the observed-range gate."""
+    range_undeclared: Literal["auto", "on", "off"] = "auto"
+    """``per_hour`` mode: the range gate on channels without a declared envelope, whose bounds
+    come from the observed values. ``auto``: kept on a channel only where bounds fitted on 1/11
+    of the calibration episodes never cross on the other 10/11 (a deployment ten times longer
+    than the calibration), off elsewhere and said so in the report; ``on``: always (unverified);
+    ``off``: never (only declared envelopes)."""
     range_min_width: float = 0.05
     """Smallest observed range width in physical units (for dimensions constant in calibration)."""
     warmup_steps: int = 5
@@ -114,6 +120,8 @@ class GateConfig:
                 f"cusum_share={self.cusum_share}, range_share={self.range_share}; each in (0, 1) "
                 "and together below 1 (the rest goes to the single-step model gates)"
             )
+        if self.range_undeclared not in ("auto", "on", "off"):
+            raise ConfigError(f"range_undeclared={self.range_undeclared!r}; choose auto, on or off")
         if self.declared_margin < 0:
             raise ConfigError(f"declared_margin={self.declared_margin}; must be >= 0")
         if not 0.0 < self.tail_p < 0.01:

@@ -91,8 +91,19 @@ def fit_per_hour(
         )
     declared = declared_mask(envelope, d)
     lo, hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope, cfg.declared_margin)
+    # channels without a declared envelope: an observed range only where it is supported
+    observed = ~declared if cfg.use_range else np.zeros(d, bool)
+    support = None
+    off = np.zeros(d, bool)
+    if observed.any() and cfg.range_undeclared == "off":
+        off = observed.copy()
+    elif observed.any() and cfg.range_undeclared == "auto":
+        support = _range_support(traces, ~observed, cfg, dt)
+        off = observed & ~support["ok"]
+    observed &= ~off
     if cfg.use_range:
-        lo, hi = _tail_range(obs, lo, hi, declared, cfg, dt)
+        lo, hi = _tail_range(obs, lo, hi, ~observed, cfg, dt)
+        lo, hi = np.where(off, -_FAR, lo), np.where(off, _FAR, hi)
     calib = Calibration(
         config=cfg, dim_names=list(dim_names), local_thr=thr, local_base=base,
         global_thr=float(g_thr), global_base=g_base, range_lo=lo, range_hi=hi,
@@ -103,7 +114,6 @@ def fit_per_hour(
     hours = sum(len(t[0]) for t in traces) * dt / 3600.0
     block = max(1, int(round(cfg.block_s / dt)))
     c_share = cfg.cusum_share if cfg.use_cusum else 0.0
-    observed = ~declared if cfg.use_range else np.zeros(d, bool)
     r_share = cfg.range_share if observed.any() else 0.0
     single_rate = cfg.target_per_hour * (1.0 - c_share - r_share)
     single = [r["risk"] for r in _without_range(calib, np.ones(d, bool)).stream(traces)]
@@ -171,9 +181,17 @@ def fit_per_hour(
         "cusum_tail": cusum_fit,
         "range_declared": int(declared.sum()),
         "range_declared_mask": declared.astype(int).tolist(),
+        # what the range gate's share of the budget rests on (docs/core.md, "range gate")
+        "range_observed": [n for n, o in zip(dim_names, observed) if o],
+        "range_observed_off": [n for n, o in zip(dim_names, off) if o],
+        "range_observed_per_hour": cfg.target_per_hour * r_share,
+        "range_undeclared": cfg.range_undeclared,
+        "range_support": None if support is None else {
+            k: v for k, v in support.items() if k != "ok"},
         "hours_needed": exposure_needed(cfg.target_per_hour, cfg.confidence),
         "notes": notes,
     }
+    notes += _range_notes(calib.report, cfg, list(dim_names))
     if hours < 0.02 / cfg.target_per_hour:
         calib.report["warning"] = _too_short(hours, cfg)
     if holdout:
@@ -254,6 +272,81 @@ def _tail_range(obs: np.ndarray, lo: np.ndarray, hi: np.ndarray, declared: np.nd
         if down.fallback is None:
             lo[i] = min(lo[i], -down.quantile(p))
     return lo, hi
+
+
+SUPPORT_RATIO = 10
+"""The observed-range bounds must hold on a deployment this many times longer than the data
+they were fitted on (``range_undeclared="auto"``)."""
+
+
+def _range_support(traces: list[Trace], skip: np.ndarray, cfg: GateConfig,
+                   dt: float) -> dict[str, Any]:  # fmt: skip
+    """Do observed-range bounds hold on a deployment :data:`SUPPORT_RATIO` times longer than the
+    data they were fitted on? Cross-fitted: the calibration is cut into ``SUPPORT_RATIO + 1``
+    folds (by episode, or into contiguous pieces of every episode when there are fewer episodes);
+    the bounds (:func:`_tail_range`) fitted on each fold are run on the other folds, and a
+    channel is supported where its range alarms, over that tenfold exposure, at most at its
+    share of the budget (with minutes of data: never). The starts of episodes are in every fold,
+    so a channel whose first steps leave the range the rest visits fails here.
+
+    Returns ``ok`` (D,) bool (True on ``skip`` channels), ``events`` per channel, the test
+    ``exposure_hours`` and the ``allowed`` events per channel.
+    """
+    k = SUPPORT_RATIO + 1
+    obs = [np.asarray(t[1], np.float64) for t in traces]
+    if len(obs) >= k:
+        folds = [obs[f::k] for f in range(k)]
+    else:
+        pieces = [np.array_split(o, k) for o in obs]
+        folds = [[p[f] for p in pieces if len(p[f])] for f in range(k)]
+    d = obs[0].shape[1]
+    gap = max(1, int(round(cfg.event_gap_s / dt)))
+    events, steps = np.zeros(d, int), 0
+    watched = np.flatnonzero(~skip)
+    for f in range(k):
+        if not folds[f]:
+            continue
+        fit = np.concatenate(folds[f])
+        lo, hi = range_bounds(fit, cfg.range_margin, cfg.range_min_width)
+        lo, hi = _tail_range(fit, lo, hi, skip, cfg, dt)
+        for g in range(k):
+            if g == f:
+                continue
+            for o in folds[g]:
+                steps += len(o)
+                out = (o[:, watched] < lo[watched]) | (o[:, watched] > hi[watched])
+                for j in np.flatnonzero(out.any(axis=0)):
+                    events[watched[j]] += count_events(out[:, j], gap)
+    hours = steps * dt / 3600.0
+    allowed = cfg.target_per_hour * cfg.range_share / max(1, watched.size) * hours
+    return {"ok": skip | (events <= allowed), "events": events.tolist(), "exposure_hours": hours,
+            "allowed": allowed, "ratio": SUPPORT_RATIO}  # fmt: skip
+
+
+def _range_notes(rep: dict[str, Any], cfg: GateConfig, dim_names: list[str]) -> list[str]:
+    """What the range gate rests on, in the report's words."""
+    if not cfg.use_range:
+        return []
+    on, off = rep["range_observed"], rep["range_observed_off"]
+    notes = []
+    if on:
+        notes.append(f"range gate: {len(on)} of {len(dim_names)} channels rely on the observed range "
+                     f"(e.g. {', '.join(on[:3])}), given {rep['range_observed_per_hour']:g} of the "
+                     f"{cfg.target_per_hour:g} false alarms per hour"
+                     + ("; not checked at a longer deployment (range_undeclared='on')"
+                        if cfg.range_undeclared == "on" else ""))  # fmt: skip
+    if off:
+        why = "range_undeclared='off'"
+        sup = rep.get("range_support")
+        if sup is not None:
+            ev = sum(e for n, e in zip(dim_names, sup["events"]) if n in set(off))
+            why = (f"bounds fitted on 1/{sup['ratio'] + 1} of the calibration crossed {ev} times"
+                   f" on the other {sup['ratio']}/{sup['ratio'] + 1} (a deployment "
+                   f"{sup['ratio']}x as long; allowed {sup['allowed']:.2g} per channel)")  # fmt: skip
+        notes.append(f"range gate off on {len(off)} channel(s) without a declared envelope (e.g. "
+                     f"{', '.join(off[:3])}): {why}; declare their limits (--urdf, --roles or "
+                     "--schema, a mapping's envelope:) to watch them")  # fmt: skip
+    return notes
 
 
 def _without_range(calib: Calibration, mask: np.ndarray) -> Calibration:
