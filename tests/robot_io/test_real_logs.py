@@ -201,14 +201,14 @@ def test_time_window_counts_seconds_from_the_log_start(jackal_yaml):
     assert res.episodes.meta[0]["start_s"] == pytest.approx(10.0, abs=0.021)
 
 
-def test_train_from_one_log_chunks_it_and_reports_the_split_in_minutes(jackal_trained):
-    """40 s of one log become 8 pieces of 5 s; the split is in minutes; the schema is attached."""
+def test_train_from_one_log_chunks_it_and_reports_the_split_in_log_time(jackal_trained):
+    """40 s of one log become 8 pieces of 5 s; the split is in seconds; the schema is attached."""
     from rapt.checkpoint import Checkpoint
 
     out, stdout = jackal_trained
     assert "8 nominal episodes (2000 steps)" in stdout
     assert (
-        "split: train 0.50 min (6 pieces), validation 0.08 min (1), calibration 0.08 min"
+        "split: train 30 s (6 pieces), validation 5 s (1), calibration 5 s (1; from"
         in " ".join(stdout.split())
     )
     schema = Checkpoint.load(out).channel_schema()
@@ -305,8 +305,8 @@ def test_score_drift_and_monitor_on_the_whole_log(jackal_ckpt, jackal_yaml, tmp_
     last = " ".join(r.stdout.split())
     assert "steps anomalous" in last and "from 45.00 s" in last
     for line in r.stdout.splitlines():  # alarm times are log times, not segment times
-        if "alarm, risk" in line:
-            assert float(line.split("t=")[1].split(" s")[0]) >= 45.0
+        if line.startswith("alarm at "):
+            assert float(line.split("alarm at ")[1].split(" s")[0]) >= 45.0
 
 
 def _detect(ckpt_dir, mapping, streams, start_s):

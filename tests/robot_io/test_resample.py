@@ -144,4 +144,5 @@ def test_gap_report_lists_the_first_gaps_and_counts_the_rest():
     print_log_report(r, console=con)
     text = con.export_text()
     assert text.count("  gap ") == 10 and "... and 4 more gap(s)" in text
-    assert "/slow log" in text and "try 'clock: header'" in text
+    # these streams carry no header stamps: no hint to try them
+    assert "/slow log" in text and "try 'clock" not in text

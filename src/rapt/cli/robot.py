@@ -12,6 +12,7 @@ from pathlib import Path
 
 import typer
 
+from rapt._text import duration
 from rapt.cli._common import console, dump_json, friendly
 
 MAPPING_HELP = (
@@ -31,16 +32,53 @@ STALENESS_HELP = "Also alarm on a channel frozen longer than in any nominal cali
 MAX_GAPS_SHOWN = 10
 
 
-def print_log_report(res, console=console) -> None:
-    """The clock, the gaps (the first few and how many more) and per-source resampling."""
-    clocks = sorted(set(res.clocks.values()))
-    other = "'clock: header' (the sensors' stamps)" if clocks == ["log"] else "'clock: log'"
-    console.print(
-        f"clock: {', '.join(f'{t} {c}' for t, c in res.clocks.items())}; "
-        f"{len(res.gaps)} gap(s) on this clock (try {other} in the mapping to compare)"
+def resampling_note(res) -> str | None:
+    """One line on the sources whose repeats or unused messages exceed what the rates imply.
+
+    Resampling a 500 Hz log to a 50 Hz monitor leaves 90 % of its messages unused, and a 30 Hz
+    IMU repeats 40 % of 50 Hz ticks: that is the rate the monitor was asked to run at, and says
+    nothing. Jitter or bursts beyond that (more than 1 % of ticks or messages) are named.
+    """
+    rate = 1.0 / res.episodes.dt
+    parts = []
+    for where, u in res.sources.items():
+        src = max(u["rate_hz"], 1e-9)
+        dup = u["duplicated_fraction"] - max(0.0, 1.0 - src / rate)
+        drop = u["dropped_fraction"] - max(0.0, 1.0 - rate / src)
+        if dup > 0.01 or drop > 0.01:
+            entry = where.rsplit(": ", 1)[-1]
+            parts.append(
+                f"{u['topic']} ({entry}, {src:.1f} Hz) {u['duplicated_fraction']:.0%} of ticks "
+                f"repeat a message, {u['dropped_fraction']:.0%} of messages unused"
+            )
+    if not parts:
+        return None
+    return (
+        f"resampling to {rate:g} Hz: more repeats or unused messages than the rates explain "
+        f"(jitter or bursts): {'; '.join(parts[:3])}"
+        + (f"; and {len(parts) - 3} more source(s) (all in --json)" if len(parts) > 3 else "")
     )
+
+
+def print_log_report(res, console=console) -> None:
+    """The clock, the gaps (the first few and how many more) and resampling beyond the rates."""
+    from rich.markup import escape  # column and topic names are text, not markup ('time [s]')
+
+    clocks = res.clocks
+    n_gaps = f"{len(res.gaps)} gap(s)"
+    if clocks and all(c.startswith("column ") for c in clocks.values()):  # a CSV log
+        console.print(f"time: {escape(next(iter(clocks.values())))}; {n_gaps}")
+    else:
+        line = f"clock: {', '.join(f'{t} {c}' for t, c in clocks.items())}; {n_gaps} on this clock"
+        if any(c != "log" for c in clocks.values()):
+            line += " (try 'clock: log' in the mapping to compare)"
+        elif any(getattr(res, "stamped", {}).values()):  # 'clock: log' chosen over header stamps
+            line += " (try 'clock: header', the sensors' stamps, in the mapping to compare)"
+        console.print(escape(line))
     for g in res.gaps[:MAX_GAPS_SHOWN]:
-        console.print(f"  gap {g.start_s:.2f}-{g.end_s:.2f} s: {', '.join(g.sources)} silent")
+        console.print(
+            escape(f"  gap {g.start_s:.2f}-{g.end_s:.2f} s: {', '.join(g.sources)} silent")
+        )
     if len(res.gaps) > MAX_GAPS_SHOWN:
         console.print(f"  ... and {len(res.gaps) - MAX_GAPS_SHOWN} more gap(s) (all in --json)")
     if res.unscored_tail_s > 0.5 and res.ended_first:
@@ -48,13 +86,9 @@ def print_log_report(res, console=console) -> None:
             f"  last {res.unscored_tail_s:.2f} s not scored: {res.ended_first} ended first "
             "(end of log, not a gap)"
         )
-    for where, u in res.sources.items():
-        if u["duplicated_fraction"] > 0.01 or u["dropped_fraction"] > 0.01:
-            console.print(
-                f"  {u['topic']} at {u['rate_hz']:.1f} Hz: {u['duplicated_fraction']:.1%} of "
-                f"ticks repeat a message, {u['dropped_fraction']:.1%} of messages unused "
-                f"({where.rsplit(': ', 1)[-1]})"
-            )
+    note = resampling_note(res)
+    if note:
+        console.print(f"  {escape(note)}")
 
 
 def score(
@@ -87,12 +121,39 @@ def score(
         f"max risk {summ['max_risk']:.2f}"
     )
     print_log_report(s.log)
+    if summ["events"]:
+        by_gate = [
+            f"{g} {v['share_of_anomalous_steps']:.0%} ({v['events']} event(s))"
+            for g, v in sorted(summ["gates"].items(), key=lambda kv: -kv[1]["anomalous_steps"])
+            if v["anomalous_steps"]
+        ]
+        console.print(f"anomalous steps by deciding gate: {', '.join(by_gate)}")
+    for e in summ["events"][:MAX_EVENTS_SHOWN]:
+        console.print(f"  {event_line(e)}")
+    if len(summ["events"]) > MAX_EVENTS_SHOWN:
+        console.print(
+            f"  ... and {len(summ['events']) - MAX_EVENTS_SHOWN} more alarm event(s)"
+            + (" (all in --json)" if json_out else " (all with --json)")
+        )
     if out:
         console.print(
             f"annotated MCAP written to {out} (/rapt/verdict, /rapt/status, /diagnostics)"
         )
     if json_out:
         _write_json(json_out, summ)
+
+
+MAX_EVENTS_SHOWN = 5
+
+
+def event_line(e: dict, clock_ns: int | None = None) -> str:
+    """One alarm event: where it starts, how long it lasts, its peak risk and what fired."""
+    when = f" (log clock {clock_ns / 1e9:.3f})" if clock_ns is not None else ""
+    fired = f" {', '.join(e['triggered'][:5])}" if e["triggered"] else ""
+    return (
+        f"alarm at {e['start_s']:.2f} s{when} for {duration(e['duration_s'])}: peak risk "
+        f"{e['peak_risk']:.2f} at {e['peak_s']:.2f} s ({e['gate']}){fired}"
+    )
 
 
 def _persistence(text: str) -> tuple[int, int]:
@@ -165,14 +226,15 @@ def run_calibrate_logs(
         target_per_hour = getattr(cfg, "target_per_hour", None) or 1.0
     ckpt, rep = calibrate_from_logs(ckpt, eps, cfg, target_per_hour, confidence, chunk_s)
     ckpt.save(out or checkpoint)
+    length = duration(rep["minutes"] * 60)
     console.print(
-        f"calibrated on {rep['minutes']:.1f} min of nominal logs ({rep['segments']} segments) "
+        f"calibrated on {length} of nominal logs ({rep['segments']} segment(s)) "
         f"-> {out or checkpoint}"
     )
     console.print(f"gates: {describe_gates(cfg)}" + (f" ({kept})" if kept else ""))
     console.print(
         f"false alarms per hour (cross-validated): {rep['false_alarms_per_hour']:.2f} "
-        f"({rep['cv_false_alarms']} in {rep['minutes']:.1f} min); {confidence:.0%} upper bound "
+        f"({rep['cv_false_alarms']} in {length}); {confidence:.0%} upper bound "
         f"{rep['false_alarms_per_hour_upper']:.2f}"
     )
     if "warning" in rep:
@@ -180,6 +242,21 @@ def run_calibrate_logs(
     if json_out:
         _write_json(json_out, rep)
     return rep
+
+
+def deployment_line(rep: dict) -> str:
+    """The stored false-alarm report of a calibration on robot logs, for 'rapt info'."""
+    length = duration(rep.get("minutes", 0.0) * 60)
+    line = (
+        f"deployment false alarms (calibrated on {length} of logs: {rep.get('source', '?')}): "
+        f"{rep['false_alarms_per_hour']:.2f} per hour cross-validated "
+        f"({rep['cv_false_alarms']} in {length}), {rep.get('confidence', 0.95):.0%} upper bound "
+        f"{rep['false_alarms_per_hour_upper']:.2f} per hour; target "
+        f"{rep.get('target_per_hour', float('nan')):g} per hour"
+    )
+    if rep.get("warning"):
+        line += f"\n  [yellow]warning:[/] {rep['warning']}"
+    return line
 
 
 def calibrate_logs(
@@ -254,8 +331,12 @@ def drift(
 
     ckpt = Checkpoint.load(checkpoint)
     rep = drift_report(ckpt, load_log(log, ckpt, mapping, start_s=start, end_s=end), window_s)
+    where = (
+        f" between {rep['first_s']:.2f} and {rep['last_s']:.2f} s" if rep["scored_steps"] else ""
+    )
     console.print(
-        f"{rep['scored_steps']} steps: {rep['anomalous_fraction']:.1%} anomalous (all gates), "
+        f"{duration(rep['scored_s'])} scored ({rep['scored_steps']} steps{where}; gaps and "
+        f"warm-up left out): {rep['anomalous_fraction']:.1%} anomalous (all gates), "
         f"{rep['out_of_range_fraction']:.1%} outside the range gate"
     )
     for g, v in rep["groups"].items():
@@ -305,25 +386,33 @@ def monitor(
         from rapt.robot_io.rerun_view import RerunView
 
         view = RerunView(ckpt.dim_names, save=save_rrd)
-    eps, alarms, anomalous = res.episodes, 0, 0
+    from rapt.robot_io.score import EventTracker
+
+    eps, alarms, anomalous, start_tick = res.episodes, 0, 0, 0
+
+    def report(ev) -> None:
+        nonlocal alarms
+        if ev is None:
+            return
+        alarms += 1
+        if alarms <= max_events:
+            console.print(event_line(ev.to_dict(), start_tick))
+
     for i, obs in enumerate(eps.obs):
         mon.reset()
-        prev = False
+        tracker = EventTracker(eps.dt)
         for t in range(obs.shape[0]):
             tick = int(res.tick_ns[i][t])
             act = None if eps.actions is None else eps.actions[i][t]
-            v = mon.step(obs[t], act, timestamp=float(res.seconds(tick)))
+            now = float(res.seconds(tick))
+            v = mon.step(obs[t], act, timestamp=now)
             if view is not None:
                 view.log(v, tick)
             anomalous += bool(v.is_anomaly)
-            if v.is_anomaly and not prev:
-                alarms += 1
-                if alarms <= max_events:
-                    console.print(
-                        f"t={res.seconds(tick):.2f} s (log clock {tick / 1e9:.3f}): alarm, risk "
-                        f"{v.risk:.2f} ({v.gate}) {', '.join(v.triggered[:5])}"
-                    )
-            prev = v.is_anomaly
+            if v.is_anomaly and not tracker.is_open:
+                start_tick = tick
+            report(tracker.step(v, now))
+        report(tracker.close())
     if alarms > max_events:
         console.print(f"... and {alarms - max_events} more alarm event(s)")
     n = eps.n_steps
@@ -368,6 +457,17 @@ def episodes_for_training(data: list[Path], mapping, chunk_s, start, end):
             "--start, --end and --chunk-s apply to robot logs; episode files are already episodes"
         )
     return Episodes.load(data[0]).nominal(), None
+
+
+def report_log_calibration(ckpt, split) -> dict:
+    """After 'rapt train' on logs: say, with the numbers, when its own calibration is too short."""
+    from rapt.robot_io.train_logs import calibration_check
+
+    chk = calibration_check(ckpt, split)
+    if "warning" in chk:
+        tag = "[bold red]WARNING:[/]" if chk["loud"] else "[yellow]warning:[/]"
+        console.print(f"{tag} {chk['warning']}", highlight=False)
+    return chk
 
 
 def export_mcap(

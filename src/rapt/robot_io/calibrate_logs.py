@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Sequence
 from dataclasses import fields, replace
 from typing import Any
 
 import numpy as np
 
+from rapt._text import duration
 from rapt.calibrate.gates import Calibration, GateConfig, fit_calibration
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
@@ -137,7 +139,9 @@ def calibrate_from_logs(
             events += _alarm_events(cal.episode_risk(scores, obs, v))
             steps += scores.shape[0]
     hours = steps * nominal.dt / 3600.0
-    ckpt, calib = calibrate_checkpoint(ckpt, nominal, cfg)
+    with warnings.catch_warnings():  # the report below says it with the cross-validated count
+        warnings.filterwarnings("ignore", ".* of nominal calibration data: the boundary")
+        ckpt, calib = calibrate_checkpoint(ckpt, nominal, cfg)
     needed_h = -math.log(1.0 - confidence) / target_per_hour
     report: dict[str, Any] = {
         "source": nominal.source,
@@ -155,7 +159,7 @@ def calibrate_from_logs(
     }
     if hours < needed_h:
         report["warning"] = (
-            f"{hours * 60:.1f} min of nominal data cannot show at most {target_per_hour:g} false "
+            f"{duration(hours * 3600)} of nominal data cannot show at most {target_per_hour:g} false "
             f"alarm(s) per hour at {confidence:.0%} confidence: even with no alarm that needs "
             f"{needed_h:.1f} h; record more verified nominal operation"
         )

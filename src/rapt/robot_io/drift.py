@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from rapt._text import duration
 from rapt.calibrate.gates import Calibration
 from rapt.checkpoint import Checkpoint
 from rapt.errors import NotFittedError
@@ -85,8 +86,9 @@ def drift_report(
     which = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(edges) - 1)
     used = np.unique(which)
     out_groups = {}
-    covered = float(t.max(initial=0.0) - t.min(initial=0.0)) if t.size else 0.0
-    trend_ok = covered >= min_trend_s and len(used) >= 2
+    # what was scored: after --start/--end, without gaps and each segment's warm-up
+    scored_s = float(t.size * log.episodes.dt)
+    trend_ok = scored_s >= min_trend_s and len(used) >= 2
     for g, idx in groups.items():
         gr, gx = r[:, idx].mean(axis=1), x[:, idx].mean(axis=1)
         go = out[:, idx].any(axis=1)
@@ -119,12 +121,16 @@ def drift_report(
         "range_level": range_level,
         "range_gate": bool(cal.config.use_range),
         "scored_steps": int(t.size),
+        "scored_s": scored_s,
+        "first_s": float(t.min()) if t.size else None,
+        "last_s": float(t.max()) if t.size else None,
         "span_s": log.span_s,
         "anomalous_fraction": float(flags.mean()) if flags.size else 0.0,
         "out_of_range_fraction": float(out.any(axis=1).mean()) if out.size else 0.0,
         "trend_note": None
         if trend_ok
-        else f"no trend per hour: {covered:.0f} s of scored log is under {min_trend_s:g} s",
+        else f"no trend per hour: {duration(scored_s)} of scored log is under "
+        f"{duration(min_trend_s)}",
         "groups": out_groups,
         "drifting_groups": [g for g, v in out_groups.items() if v["drifting"]],
     }

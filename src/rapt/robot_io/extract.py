@@ -10,6 +10,7 @@ JSON objects and protobuf messages.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from dataclasses import dataclass
@@ -18,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from rapt.errors import DataError
+from rapt.errors import ConfigError, DataError
 from rapt.robot_io.mapping import Mapping, Source
 
 _TOKEN = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[(?::|\d+)\])*)")
@@ -118,7 +119,10 @@ def _names_at(msg: Any, path: str) -> list[str]:
 
 def gravity_from_quat(q: np.ndarray) -> np.ndarray:
     """Gravity direction in the body frame, R(q)^T (0, 0, -1), from a unit quaternion (w, x, y, z)."""
-    w, x, y, z = q / np.linalg.norm(q)
+    norm = float(np.linalg.norm(q))
+    if not (math.isfinite(norm) and norm > 0):  # an unset orientation (all zeros): no direction
+        return np.full(3, np.nan)
+    w, x, y, z = q / norm
     return np.array([-2 * (x * z - w * y), -2 * (y * z + w * x), -(1 - 2 * (x * x + y * y))])
 
 
@@ -154,7 +158,10 @@ class Stream:
     times: np.ndarray
     values: np.ndarray
     clock: str = "log"
-    """Where the times came from: ``log`` (recorder time), ``header.stamp`` or another path."""
+    """Where the times came from: ``log`` (recorder time), ``header.stamp`` or another path;
+    for a CSV log ``column NAME`` and the unit."""
+    stamped: bool = False
+    """The messages carry a non-zero ``header.stamp`` (so the other clock can be compared)."""
 
 
 def vector(src: Source, msg: Any, topic_type: str) -> np.ndarray:
@@ -219,12 +226,19 @@ def iter_log(path: str | os.PathLike, topics: list[str]):
 def read_streams(path: str | os.PathLike, mapping: Mapping) -> list[Stream]:
     """One :class:`Stream` per mapping source (observation sources first, then actions)."""
     sources = mapping.observation + mapping.action
+    for s in sources:
+        if not s.topic:
+            raise ConfigError(
+                f"{s.where}: missing 'topic:'; {Path(path).name} is a message log, so every "
+                "entry names the topic it reads (only a CSV log's entries may leave it out)"
+            )
     by_topic: dict[str, list[int]] = {}
     for i, s in enumerate(sources):
         by_topic.setdefault(s.topic, []).append(i)
     times: list[list[int]] = [[] for _ in sources]
     vals: list[list[np.ndarray]] = [[] for _ in sources]
     clocks: list[str | None] = [None] * len(sources)
+    stamped = [False] * len(sources)
     seen_topics: set[str] = set()
     for topic, type_name, t_ns, msg in iter_log(path, list(by_topic)):
         seen_topics.add(topic)
@@ -232,6 +246,7 @@ def read_streams(path: str | os.PathLike, mapping: Mapping) -> list[Stream]:
             s = sources[i]
             if clocks[i] is None:  # decided on the first message, kept for the whole stream
                 clocks[i] = _clock_of(s, mapping.clock, msg)
+                stamped[i] = has_header_stamp(msg)
             try:
                 times[i].append(t_ns if clocks[i] == "log" else _stamp_ns(msg, clocks[i]))
             except (AttributeError, KeyError, TypeError) as exc:
@@ -248,9 +263,14 @@ def read_streams(path: str | os.PathLike, mapping: Mapping) -> list[Stream]:
         )
     out = []
     for i, s in enumerate(sources):
+        if s.convert != "none" and not np.isfinite(np.stack(vals[i])).any():
+            raise DataError(
+                f"{s.where}: every quaternion on {s.topic} field {s.fields} has zero length (the "
+                "sensor publishes no orientation); remove this entry or map another field"
+            )
         t = np.asarray(times[i], np.int64)
         order = np.argsort(t, kind="stable")
-        out.append(Stream(s, t[order], np.stack(vals[i])[order], clocks[i] or "log"))
+        out.append(Stream(s, t[order], np.stack(vals[i])[order], clocks[i] or "log", stamped[i]))
     return out
 
 

@@ -91,7 +91,11 @@ _TOP_KEYS = {
     "urdf",
     "gyro_range",
     "action_clip",
+    "time_column",
+    "time_unit",
 }
+TIME_UNITS = ("s", "ms", "us", "ns")
+"""Units of a CSV log's time column (``time_unit:``)."""
 KINDS: dict[str, str] = {
     "joint_position": "joint_pos",
     "joint_pos": "joint_pos",
@@ -168,6 +172,10 @@ class Mapping:
     """Shorter runs between gaps are dropped (and reported)."""
     clock: str = "header"
     """``header``: a message's ``header.stamp`` when it has one, else the log time; ``log``."""
+    time_column: str | None = None
+    """CSV logs: the column that holds the time (default: recognised by its name)."""
+    time_unit: str | None = None
+    """CSV logs: that column's unit (s, ms, us, ns; default: from its name, else its values)."""
     envelope: dict[str, tuple[float | None, float | None]] = field(default_factory=dict)
     """Top-level per-name limits; override the sources' ``envelope``."""
     source: str = "<mapping>"
@@ -359,9 +367,15 @@ def _source(d: Any, joints: list[str] | None, where: str) -> Source:
         raise ConfigError(
             f"{where}: unknown key(s) {sorted(unknown)}; valid: {sorted(_SOURCE_KEYS)}"
         )
-    for key in ("names", "topic"):
-        if key not in d:
-            raise ConfigError(f"{where}: missing '{key}:'")
+    if "names" not in d:
+        raise ConfigError(f"{where}: missing 'names:'")
+    # a CSV log has no topics: without 'topic:' the entry reads the columns named by 'field(s):',
+    # or by 'names:' when no field is given; reading a bag or MCAP refuses such an entry
+    if "topic" not in d and "field" not in d and "fields" not in d:
+        d = {**d, "fields": d["names"] if isinstance(d["names"], list) else None}
+        if d["fields"] is None:
+            d.pop("fields")
+            d["field"] = "{csv}"  # placeholder: the expanded names are the columns (below)
     if ("field" in d) == ("fields" in d):
         raise ConfigError(f"{where}: give exactly one of 'field:' (one path) or 'fields:' (a list)")
     own_joints = d.get("joints")
@@ -380,6 +394,8 @@ def _source(d: Any, joints: list[str] | None, where: str) -> Source:
             )
         name_joints = list(own_joints)
     fields = [d["field"]] if "field" in d else d["fields"]
+    if fields == ["{csv}"]:
+        fields = list(names)
     if not isinstance(fields, list) or not all(isinstance(f, str) and f for f in fields):
         raise ConfigError(
             f"{where}: 'fields' must be a list of paths such as linear.x; got {fields!r}"
@@ -406,7 +422,7 @@ def _source(d: Any, joints: list[str] | None, where: str) -> Source:
         raise ConfigError(f"{where}.stamp={stamp!r}; give a path such as header.stamp, or 'log'")
     return Source(
         names=names,
-        topic=str(d["topic"]),
+        topic=str(d.get("topic") or ""),
         fields=fields,
         index=index,
         joints=list(own_joints) if own_joints is not None else None,
@@ -488,8 +504,15 @@ def mapping_from_dict(d: Any, source: str = "<mapping>") -> Mapping:
         urdf=_urdf_path(d.get("urdf"), source),
         gyro_range=_positive_key(d, "gyro_range", source),
         action_clip=_positive_key(d, "action_clip", source),
+        time_column=None if d.get("time_column") is None else str(d["time_column"]),
+        time_unit=None if d.get("time_unit") is None else str(d["time_unit"]),
         source=source,
     )
+    if m.time_unit is not None and m.time_unit not in TIME_UNITS:
+        raise ConfigError(
+            f"{source}: time_unit={m.time_unit!r}; choose one of {list(TIME_UNITS)} (the unit of "
+            "the CSV log's time column)"
+        )
     if m.clock not in CLOCKS:
         raise ConfigError(f"{source}: clock={m.clock!r}; choose one of {list(CLOCKS)}")
     unknown_env = sorted(set(m.envelope) - set(m.dim_names))

@@ -66,7 +66,9 @@ class Resampled:
     start_ns: int = 0
     """Log start: the first message on any mapped topic; gap and window times count from here."""
     clocks: dict[str, str] = field(default_factory=dict)
-    """Topic -> the clock its times came from (``header.stamp`` or ``log``)."""
+    """Topic -> the clock its times came from (``header.stamp``, ``log``; a CSV log's column)."""
+    stamped: dict[str, bool] = field(default_factory=dict)
+    """Topic -> whether its messages carry a header stamp (so the other clock could be tried)."""
     sources: dict[str, dict] = field(default_factory=dict)
     """Per source (its mapping entry): topic, rate_hz, duplicated_fraction, dropped_fraction."""
     unscored_head_s: float = 0.0
@@ -239,6 +241,7 @@ def resample(
         t0,
         start_ns=log_start,
         clocks={s.source.topic: s.clock for s in streams},
+        stamped={s.source.topic: s.stamped for s in streams},
         sources=usage,
         unscored_head_s=float((t0 - w0) / NS),
         unscored_tail_s=float((min(w1, log_end) - ticks[-1]) / NS),

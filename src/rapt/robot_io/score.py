@@ -17,11 +17,131 @@ from rapt.robot_io.resample import Resampled, resample
 
 
 @dataclass
+class AlarmEvent:
+    """One alarm: a run of anomalous steps, with its length and its peak risk."""
+
+    start_s: float
+    """Seconds from the log start of its first anomalous step."""
+    end_s: float
+    """Seconds from the log start of the step after its last anomalous one."""
+    peak_risk: float
+    """The highest risk over the event (not the risk at its onset)."""
+    peak_s: float
+    gate: str | None
+    """The gate that decided the peak step."""
+    triggered: tuple[str, ...]
+    """Channels that fired during the event, first seen first."""
+    steps: int = 0
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_s - self.start_s
+
+    def to_dict(self) -> dict:
+        return {
+            "start_s": self.start_s,
+            "end_s": self.end_s,
+            "duration_s": self.duration_s,
+            "steps": self.steps,
+            "peak_risk": self.peak_risk,
+            "peak_s": self.peak_s,
+            "gate": self.gate,
+            "triggered": list(self.triggered),
+        }
+
+
+class EventTracker:
+    """Turns a stream of verdicts into :class:`AlarmEvent` s; ``step`` returns an event that ended."""
+
+    def __init__(self, dt: float) -> None:
+        self.dt = dt
+        self._open: AlarmEvent | None = None
+
+    @property
+    def is_open(self) -> bool:
+        """An event is under way (the last verdict was an anomaly)."""
+        return self._open is not None
+
+    def step(self, v: Verdict, t_s: float) -> AlarmEvent | None:
+        ev = self._open
+        if v.is_anomaly:
+            if ev is None:
+                ev = self._open = AlarmEvent(t_s, t_s + self.dt, v.risk, t_s, v.gate, ())
+            ev.steps += 1
+            ev.end_s = t_s + self.dt
+            if v.risk > ev.peak_risk:
+                ev.peak_risk, ev.peak_s, ev.gate = v.risk, t_s, v.gate
+            new = [c for c in v.triggered if c not in ev.triggered]
+            if new:
+                ev.triggered = ev.triggered + tuple(new)
+            return None
+        return self.close()
+
+    def close(self) -> AlarmEvent | None:
+        """End the open event (at a segment end or a reset); returns it, or None."""
+        ev, self._open = self._open, None
+        return ev
+
+
+def alarm_events(verdicts: list[list[Verdict]], seconds: list[np.ndarray], dt: float) -> list:
+    """Every alarm event of scored segments (an event never spans a segment boundary)."""
+    out = []
+    for seg, t in zip(verdicts, seconds, strict=True):
+        tr = EventTracker(dt)
+        for v, ts in zip(seg, t, strict=True):
+            ev = tr.step(v, float(ts))
+            if ev is not None:
+                out.append(ev)
+        ev = tr.close()
+        if ev is not None:
+            out.append(ev)
+    return out
+
+
+def gate_breakdown(verdicts: list[list[Verdict]], events: list[AlarmEvent]) -> dict:
+    """Per gate: the anomalous steps it decided, their share, and the events it decided at
+    their peak; ``over_boundary_steps`` counts every step where that gate's own risk passed 1."""
+    flat = [v for seg in verdicts for v in seg]
+    n_anom = sum(v.is_anomaly for v in flat)
+    decided: dict[str, int] = {}
+    over: dict[str, int] = {}
+    for v in flat:
+        if v.is_anomaly:
+            g = v.gate or "unknown"
+            decided[g] = decided.get(g, 0) + 1
+        for g, r in v.gates.items():
+            over.setdefault(g, 0)
+            if r > 1.0:
+                over[g] += 1
+    ev_gate: dict[str, int] = {}
+    for ev in events:
+        g = ev.gate or "unknown"
+        ev_gate[g] = ev_gate.get(g, 0) + 1
+    names = list(dict.fromkeys([*over, *decided, *ev_gate]))
+    return {
+        g: {
+            "anomalous_steps": decided.get(g, 0),
+            "share_of_anomalous_steps": decided.get(g, 0) / n_anom if n_anom else 0.0,
+            "events": ev_gate.get(g, 0),
+            "share_of_events": ev_gate.get(g, 0) / len(events) if events else 0.0,
+            "over_boundary_steps": over.get(g, 0),
+        }
+        for g in names
+    }
+
+
+@dataclass
 class ScoredLog:
     """Verdicts per segment and step, with the resampled log they came from."""
 
     log: Resampled
     verdicts: list[list[Verdict]]
+
+    @property
+    def events(self) -> list[AlarmEvent]:
+        """Alarm events: runs of anomalous steps, with start, duration and peak risk."""
+        seconds = [self.log.seconds(t) for t in self.log.tick_ns]
+        return alarm_events(self.verdicts, seconds, self.log.episodes.dt)
 
     @property
     def n_alarms(self) -> int:
@@ -35,12 +155,16 @@ class ScoredLog:
     def summary(self) -> dict:
         risks = np.concatenate([[v.risk for v in seg] for seg in self.verdicts])
         flags = np.concatenate([[v.is_anomaly for v in seg] for seg in self.verdicts])
+        events = self.events
         return {
             **self.log.summary(),
-            "alarm_events": self.n_alarms,
+            "alarm_events": len(events),
             "anomalous_steps": int(flags.sum()),
             "anomalous_fraction": float(flags.mean()) if flags.size else 0.0,
+            "alarm_seconds": float(sum(e.duration_s for e in events)),
             "max_risk": float(np.max(risks[np.isfinite(risks)], initial=0.0)),
+            "events": [e.to_dict() for e in events],
+            "gates": gate_breakdown(self.verdicts, events),
         }
 
 

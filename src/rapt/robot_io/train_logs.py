@@ -13,6 +13,9 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
+from rapt._text import duration
 from rapt.data.episodes import Episodes
 from rapt.errors import ConfigError, DataError
 from rapt.robot_io.mapping import Mapping
@@ -117,19 +120,65 @@ def split_minutes(split) -> dict[str, dict]:
 
 
 def describe_split(split) -> str:
-    """One line: each part's minutes and episodes, with the calibration pieces' log times."""
+    """One line: each part's length and pieces, with the calibration pieces' log times."""
     mins = split_minutes(split)
     calib_at = ", ".join(f"{s:.0f}" for s in mins["calib"]["start_s"][:6])
     return (
-        f"train {mins['train']['minutes']:.2f} min ({mins['train']['episodes']} pieces), "
-        f"validation {mins['val']['minutes']:.2f} min ({mins['val']['episodes']}), "
-        f"calibration {mins['calib']['minutes']:.2f} min ({mins['calib']['episodes']}"
+        f"train {duration(mins['train']['minutes'] * 60)} ({mins['train']['episodes']} pieces), "
+        f"validation {duration(mins['val']['minutes'] * 60)} ({mins['val']['episodes']}), "
+        f"calibration {duration(mins['calib']['minutes'] * 60)} ({mins['calib']['episodes']}"
         f"{'; from ' + calib_at + ' s' if calib_at else ''})"
     )
 
 
+MIN_CALIBRATION_S = 60.0
+"""Below this much calibration log, 'rapt train' says how little its gates rest on."""
+MAX_VALIDATION_FLAGGED = 0.05
+"""Above this share of flagged validation steps (nominal log), 'rapt train' warns loudly."""
+
+
+def calibration_check(ckpt, split) -> dict:
+    """How well train's own calibration holds on the validation pieces (nominal log it never saw).
+
+    Returns calibration and validation seconds, the share of validation steps the calibrated
+    gates flag (after each piece's warm-up), and ``warning`` when the calibration is shorter
+    than :data:`MIN_CALIBRATION_S` or flags more than :data:`MAX_VALIDATION_FLAGGED`.
+    """
+    from rapt.calibrate.gates import Calibration
+    from rapt.monitor.scorer import Scorer
+
+    cal = Calibration.from_dict(ckpt.calibration)
+    flagged = steps = 0
+    for scores, obs, valid in Scorer(ckpt).score_episodes(split.val):
+        v = valid.copy()
+        v[: cal.config.warmup_steps] = False
+        risk = cal.episode_risk(scores, obs, v)
+        flagged += int(np.sum((risk > 1.0) & v))
+        steps += int(v.sum())
+    out = {
+        "calibration_s": float(split.calib.n_steps * split.calib.dt),
+        "calibration_pieces": len(split.calib),
+        "validation_s": float(split.val.n_steps * split.val.dt),
+        "validation_flagged_fraction": flagged / steps if steps else float("nan"),
+    }
+    share = out["validation_flagged_fraction"]
+    if out["calibration_s"] < MIN_CALIBRATION_S or share > MAX_VALIDATION_FLAGGED:
+        out["warning"] = (
+            f"the gates were calibrated on {duration(out['calibration_s'])} of log "
+            f"({out['calibration_pieces']} piece(s)): too little to set them. On the "
+            f"{duration(out['validation_s'])} of validation log (nominal, not used by the "
+            f"calibration) they flag {share:.0%} of steps. Fix: record more nominal log, or "
+            "recalibrate on all of it with 'rapt calibrate-logs CKPT LOG... -m MAPPING "
+            "--chunk-s S' (every piece; with a cross-validated false-alarm count), or on "
+            "separate nominal logs with 'rapt calibrate CKPT LOG --from-logs'"
+        )
+        out["loud"] = bool(share > MAX_VALIDATION_FLAGGED)
+    return out
+
+
 __all__ = [
     "LogEpisodes",
+    "calibration_check",
     "chunk",
     "describe_split",
     "episodes_from_logs",

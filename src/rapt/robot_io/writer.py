@@ -172,7 +172,13 @@ def _copy(w, src: str | os.PathLike) -> None:
 
 
 def read_verdicts(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Read ``/rapt/verdict`` back: arrays time_ns, risk, local, global, range, is_anomaly, scores."""
+    """Read ``/rapt/verdict`` back as arrays, one entry per verdict.
+
+    time_ns, step, risk, the gate risks local / global / range, is_anomaly, warmup, scores;
+    gate (the deciding gate, "" when nominal), triggered (the channels that fired, a list per
+    verdict), data_quality (why the input could not be scored, "" when it could); level from
+    ``/rapt/status``.
+    """
     from rapt.robot_io.mcap_reader import iter_mcap
 
     cols: dict[str, list] = {
@@ -187,6 +193,9 @@ def read_verdicts(path: str | os.PathLike) -> dict[str, np.ndarray]:
             "is_anomaly",
             "warmup",
             "scores",
+            "gate",
+            "triggered",
+            "data_quality",
         )
     }
     levels = []
@@ -198,6 +207,12 @@ def read_verdicts(path: str | os.PathLike) -> dict[str, np.ndarray]:
         for k in ("step", "risk", "local", "global", "range", "is_anomaly", "warmup"):
             cols[k].append(getattr(msg, k))
         cols["scores"].append(np.asarray(msg.scores, np.float32))
+        cols["gate"].append(str(msg.gate))
+        cols["triggered"].append([str(c) for c in msg.triggered])
+        cols["data_quality"].append(str(msg.data_quality))
+    triggered = np.empty(len(cols["triggered"]), dtype=object)
+    triggered[:] = cols.pop("triggered")
     out = {k: np.asarray(v) for k, v in cols.items()}
+    out["triggered"] = triggered
     out["level"] = np.asarray(levels)
     return out
