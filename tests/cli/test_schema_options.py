@@ -70,6 +70,15 @@ def test_calibrate_attaches_a_schema_file_to_an_existing_checkpoint(files, tmp_p
     r = rapt("calibrate", ck, files / "nom.npz", "--schema", tmp_path / "schema.json")
     assert r.returncode == 0, r.stderr
     assert (_channels(ck)["x0"]["lo"], _channels(ck)["x0"]["hi"]) == (-2.0, 2.0)
+    out = " ".join(r.stdout.split())
+    assert "range gate: 1 channel(s) on a declared envelope" in out
+    r = rapt("calibrate", ck, files / "nom.npz", "--range-undeclared", "off")
+    assert r.returncode == 0, r.stderr
+    out = " ".join(r.stdout.split())
+    assert "0 on the observed range (0/h of the budget), 11 without a range limit" in out
+    assert "range gate off on 11 channel(s)" in out and "range_undeclared='off'" in out
+    r = rapt("calibrate", ck, files / "nom.npz", "--range-undeclared", "sometimes")
+    assert r.returncode == 2 and "auto, on or off" in r.stderr
 
 
 def test_schema_options_fail_clearly(files, tmp_path):

@@ -186,6 +186,7 @@ def fit_per_hour(
         "range_observed_off": [n for n, o in zip(dim_names, off) if o],
         "range_observed_per_hour": cfg.target_per_hour * r_share,
         "range_undeclared": cfg.range_undeclared,
+        "range_gate": bool(cfg.use_range),
         "range_support": None if support is None else {
             k: v for k, v in support.items() if k != "ok"},
         "hours_needed": exposure_needed(cfg.target_per_hour, cfg.confidence),

@@ -193,6 +193,10 @@ def calibrate_cmd(
     end: float | None = typer.Option(None, help="With --from-logs: seconds from the log start."),
     chunk_s: float | None = typer.Option(None, help="With --from-logs: piece length in seconds for "
                                          "the cross-validated alarm count (default 10)."),
+    range_undeclared: str = typer.Option("auto", "--range-undeclared", help="per_hour mode: the "
+                                         "range gate on channels without a declared envelope. "
+                                         "auto: where bounds fitted on 1/11 of the data hold on "
+                                         "the rest; on: always; off: never."),
     schema_file: Path | None = _SC["schema_file"],
     roles: Path | None = _SC["roles"],
     urdf: Path | None = _SC["urdf"],
@@ -203,6 +207,10 @@ def calibrate_cmd(
     """Refit the gate thresholds on nominal data without retraining."""
     cfg = _gate_config(mode, target_far, k_local, k_global, use_range, warmup, persistence, latch,
                        target_per_hour, cusum)  # fmt: skip
+    if range_undeclared != "auto":
+        from dataclasses import replace
+
+        cfg = replace(cfg, range_undeclared=range_undeclared)
     schema_given = [o for o, v in (("--schema", schema_file), ("--roles", roles), ("--urdf", urdf),
                                    ("--joint-offsets", joint_offsets), ("--gyro-range", gyro_range),
                                    ("--action-clip", action_clip)) if v is not None]  # fmt: skip

@@ -73,6 +73,11 @@ def calibration_lines(rep: dict[str, Any]) -> list[str]:
         lines.append(line)
         lines.append(f"showing {rep['target_per_hour']:g}/h at 95% confidence needs about "
                      f"{rep['hours_needed']:.0f} h of held-out nominal operation without an alarm")
+        if rep.get("range_gate") and "range_observed" in rep:
+            on, off = len(rep["range_observed"]), len(rep["range_observed_off"])
+            lines.append(f"range gate: {rep['range_declared']} channel(s) on a declared envelope, "
+                         f"{on} on the observed range ({rep['range_observed_per_hour']:g}/h of the "
+                         f"budget), {off} without a range limit")  # fmt: skip
         lines += [f"[yellow]note:[/] {n}" for n in rep.get("notes", [])]
     if "achieved_far" in rep:
         lines.append(f"episode false-alarm rate {rep['achieved_far']:.4f} on {rep['far_episodes']} "
