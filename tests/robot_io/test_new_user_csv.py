@@ -83,6 +83,15 @@ def test_common_time_column_names_and_units_are_read(tmp_path, name, scale, offs
     assert f"column {name!r} in {unit}" in _report(res)
 
 
+def test_a_second_time_column_is_not_taken_for_a_channel(tmp_path):
+    """rostopic's CSV: '%time' (epoch ns) is the time; 'field.header.stamp' is no channel."""
+    rows = [[int((1.7e9 + k * 0.02) * 1e9), int((1.7e9 + k * 0.02) * 1e9), k % 5, float(np.sin(k))]
+            for k in range(50)]  # fmt: skip
+    p = _write(tmp_path / "echo.csv", ["%time", "field.header.stamp", "mode", "field.x"], rows)
+    res, m = read_log(p, None)
+    assert m.dim_names == ["mode", "field.x"] and res.episodes.n_steps == 50
+
+
 def test_the_mapping_names_the_time_column_and_its_unit(tmp_path):
     """'time_column:' and 'time_unit:' read a column no rule would take; a wrong name is named."""
     rows = [[k * 20, k % 3, float(np.sin(k / 9))] for k in range(50)]

@@ -146,8 +146,9 @@ def csv_header_names(path: str | os.PathLike) -> tuple[list[str], list[str] | No
         raise DataError(f"CSV log {p} not found")
     with open(p, newline="") as f:
         header = [h.strip() for h in next(csv.reader(f), [])]
-    tcol, _ = time_column(header, p)
-    cols = [h for j, h in enumerate(header) if h and j != tcol]
+    time_column(header, p)  # refuses a log without one, naming the columns
+    # further time columns (rostopic's '%time' beside 'field.header.stamp') are no channels
+    cols = [h for h in header if h and _time_name(h) is None]
     obs = [h for h in cols if not h.startswith(ACTION_PREFIX)]
     act = [h[len(ACTION_PREFIX) :] for h in cols if h.startswith(ACTION_PREFIX)]
     if not obs:
