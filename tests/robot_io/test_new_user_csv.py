@@ -357,3 +357,16 @@ def test_drift_reports_the_scored_length_not_the_whole_log(osc_ckpt_dir, tmp_pat
     assert "no trend per hour: 7.9 s of scored log" in rep["trend_note"]
     r = cli("drift", osc_ckpt_dir, log, "--start", 4, "-o", tmp_path / "d")
     assert "7.9 s scored (395 steps between 4.10 and 11.98 s" in r.out
+
+
+def test_an_unset_imu_orientation_gives_no_numpy_warning():
+    """An all-zero quaternion (an IMU that publishes no orientation) has no gravity direction:
+    NaN, without numpy's divide-by-zero RuntimeWarning in the user's output."""
+    import warnings
+
+    from rapt.robot_io.extract import gravity_from_quat
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert np.isnan(gravity_from_quat(np.zeros(4))).all()
+        np.testing.assert_allclose(gravity_from_quat(np.array([1.0, 0, 0, 0])), [0, 0, -1])
