@@ -101,7 +101,9 @@ def train(
                                          "episodes of this many seconds (default 10)."),
     start: float | None = typer.Option(None, help="Robot logs: seconds from the log start."),
     end: float | None = typer.Option(None, help="Robot logs: seconds from the log start."),
-    preset: str = typer.Option("cpu", help="Network size: paper, cpu or tiny."),
+    preset: str = typer.Option("auto", help="Network size: auto (sized to the amount of data and "
+                               "chosen on validation, docs/core.md), cpu, small, tiny, micro or "
+                               "paper."),
     objective: Objective = typer.Option(Objective.reconstruction, help="What the model predicts."),
     max_updates: int = typer.Option(2000, help="Upper bound on optimiser updates."),
     batch_size: int = typer.Option(32, help="Windows per update."),
@@ -109,6 +111,8 @@ def train(
     lr: float = typer.Option(1e-3, help="AdamW learning rate."),
     seed: int = typer.Option(0, help="Seed for the split, initialisation and sampling."),
     device: str = typer.Option("auto", help="auto (CUDA when available), cpu, cuda or cuda:N."),
+    threads: int = typer.Option(0, help="torch threads; 0 chooses (RAPT_THREADS or OMP_NUM_THREADS "
+                                "where set, else 1 for a small model)."),
     resume: bool = typer.Option(False, help="Continue from the training state in --out."),
     calibrate: bool = typer.Option(True, help="Calibrate on the held-out calibration split."),
     schema_file: Path | None = _SO["schema_file"],
@@ -131,25 +135,55 @@ def train(
     declared = _declared(eps.dim_names, schema if schema is not None else eps.channels,
                          schema_file, roles, urdf, joint_offsets, gyro_range, action_clip)  # fmt: skip
     cfg = TrainConfig(max_updates=max_updates, batch_size=batch_size, window=window, lr=lr, seed=seed,
-                      device=device)
+                      device=device, threads=threads)
     split = split_episodes(eps, (1 - cfg.val_fraction - cfg.calib_fraction, cfg.val_fraction,
                                  cfg.calib_fraction), seed=seed)
-    model = make_preset(preset, eps.obs_dim, eps.action_dim, objective=objective.value)
+    auto = preset == "auto"
+    if auto and resume:
+        from rapt.errors import ConfigError
+
+        raise ConfigError("--resume continues one model's training; with --preset auto several "
+                          "candidates train: name the preset the first run chose (rapt info OUT)")
+    model = None if auto else make_preset(preset, eps.obs_dim, eps.action_dim, objective=objective.value)
+    size = "sized to the data" if model is None else f"{parameter_count(model):,} parameters"
     console.print(f"{len(eps)} nominal episodes ({eps.n_steps} steps): train {len(split.train)}, "
                   f"val {len(split.val)}, calib {len(split.calib)}; preset {preset} "
-                  f"({parameter_count(model):,} parameters), objective {objective.value}")
+                  f"({size}), objective {objective.value}")
     if schema is not None:
         from rapt.robot_io.train_logs import describe_split
 
         console.print(f"split: {describe_split(split)}")
-    ckpt = train_model(split.train, split.val, model, cfg, out_dir=out, resume=resume)
+    if model is None:
+        from rapt.train.capacity import train_auto
+
+        ckpt = train_auto(split.train, split.val, objective.value, cfg, out_dir=out, on_candidate=(
+            lambda name, n: console.print(f"auto: training candidate {name} ({n:,} parameters)")))
+    else:
+        ckpt = train_model(split.train, split.val, model, cfg, out_dir=out, resume=resume)
     if schema is not None:
         ckpt = ckpt.with_channels(schema)
     if declared is not None:
         ckpt = ckpt.with_channels(declared)
+    cv = None
     if calibrate:
-        ckpt, cal = calibrate_checkpoint(ckpt, split.calib)
+        import warnings
+
+        from rapt.calibrate import GateConfig
+        from rapt.cli._train_report import heldout_cv
+        from rapt.data import Episodes
+
+        with warnings.catch_warnings(record=True) as caught:  # shown after the held-out figure
+            warnings.simplefilter("always")
+            ckpt, cal = calibrate_checkpoint(ckpt, split.calib)
+            cv = heldout_cv(ckpt, Episodes.concat([split.val, split.calib]), GateConfig())
+        ckpt.train_config["heldout_cv"] = cv
     ckpt.save(out)
+    from rapt.cli._train_report import train_summary
+
+    for line in train_summary(ckpt.train_config, cv, GateConfig().target_per_hour if cv else None):
+        console.print(line, highlight=False)
+    for w in caught if calibrate else []:
+        warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     console.print(f"best validation NLL {ckpt.train_config['best_val_nll']:.4f} after "
                   f"{ckpt.train_config['updates']} updates; checkpoint written to {out}")
     if calibrate and schema is not None:  # robot logs: does train's own calibration hold?

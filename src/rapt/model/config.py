@@ -79,14 +79,45 @@ class ModelConfig:
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {"embed_dim": 256, "n_blocks": 4, "latent_compression": 0.25},
     "cpu": {"embed_dim": 96, "n_blocks": 2, "latent_compression": 0.25},
+    "small": {"embed_dim": 64, "n_blocks": 1, "latent_compression": 0.25},
     "tiny": {"embed_dim": 32, "n_blocks": 1, "latent_compression": 0.25},
+    "micro": {"embed_dim": 16, "n_blocks": 1, "latent_compression": 0.25},
 }
+
+AUTO = "auto"
+"""The preset chosen from the amount of training data (:func:`auto_preset`)."""
+
+AUTO_LADDER = ("micro", "tiny", "small", "cpu")
+"""What ``auto`` chooses from, smallest first. ``paper`` is never chosen automatically: on a CPU
+it trains about ten times slower than ``cpu``; name it where there are hours of data and a GPU."""
+
+VALUES_PER_PARAMETER = 2.0
+"""``auto``: at least this many training values (steps x observation dimensions) per parameter."""
+
+
+def auto_preset(train_steps: int, obs_dim: int, action_dim: int = 0,
+                objective: Objective = "reconstruction") -> str:  # fmt: skip
+    """The largest preset of :data:`AUTO_LADDER` with at most ``train_steps * obs_dim /
+    VALUES_PER_PARAMETER`` parameters (the smallest when none fits)."""
+    if train_steps < 1:
+        raise ConfigError(f"train_steps={train_steps}; auto needs training data to size the model")
+    budget = train_steps * obs_dim / VALUES_PER_PARAMETER
+    chosen = AUTO_LADDER[0]
+    for name in AUTO_LADDER:
+        if parameter_count(preset(name, obs_dim, action_dim, objective=objective)) <= budget:
+            chosen = name
+    return chosen
 
 
 def preset(name: str, obs_dim: int, action_dim: int = 0, **overrides: Any) -> ModelConfig:
-    """A named preset (``paper``, ``cpu``, ``tiny``) for the given data shape."""
+    """A named preset (``paper``, ``cpu``, ``small``, ``tiny``, ``micro``) for the given data
+    shape; ``auto`` is sized from the data by :func:`auto_preset` (the trainer resolves it)."""
+    if name == AUTO:
+        raise ConfigError("preset 'auto' is sized from the training data: call "
+                          "rapt.model.config.auto_preset(train_steps, obs_dim, action_dim) or "
+                          "rapt.train.capacity.train_auto(train, val, objective)")  # fmt: skip
     if name not in PRESETS:
-        raise ConfigError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
+        raise ConfigError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}, {AUTO}")
     return ModelConfig(obs_dim=obs_dim, action_dim=action_dim, **{**PRESETS[name], **overrides})
 
 

@@ -1,0 +1,132 @@
+"""What ``rapt train`` tells the user first: false alarms cross-validated over held-out segments.
+
+The segments are the validation and calibration episodes, which the weights never trained on
+(validation only chose when to stop), cut into pieces of at most ``chunk_s`` seconds. Two-fold
+cross-validation: gates fitted, with the rule of the final calibration, on the even pieces count
+alarm events on the odd ones and vice versa. Each fold's gates see half the held-out data, so the
+figure is if anything pessimistic for the final calibration, and it exists even when the
+calibration split is too small to hold out a part of its own.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from rapt.checkpoint import Checkpoint
+from rapt.data.episodes import Episodes
+
+MOST_STEPS = 0.5
+"""A held-out anomalous-step share above this is "most nominal steps": said loudly."""
+
+
+def _pieces(held: Episodes, chunk_s: float, min_steps: int) -> Episodes:
+    from rapt.robot_io.calibrate_logs import chunk_episodes
+
+    total_s = held.n_steps * held.dt
+    piece_s = min(chunk_s, total_s / 4.0)  # at least four pieces: two per fold
+    return chunk_episodes(held, max(min_steps, int(round(piece_s / held.dt))))
+
+
+def heldout_cv(ckpt: Checkpoint, held: Episodes, gate_cfg, chunk_s: float = 10.0,
+               confidence: float = 0.95) -> dict[str, Any]:  # fmt: skip
+    """Two-fold cross-validated alarm events per hour, with the upper bound, over ``held``."""
+    from rapt.calibrate.gates import fit_calibration
+    from rapt.calibrate.per_hour import count_events, event_starts
+    from rapt.calibrate.tail import poisson_upper
+    from rapt.monitor.scorer import Scorer
+
+    chunks = _pieces(held, chunk_s, gate_cfg.warmup_steps + 2)
+    rep: dict[str, Any] = {"pieces": len(chunks), "held_out_minutes": held.n_steps * held.dt / 60,
+                           "confidence": confidence}  # fmt: skip
+    if len(chunks) < 2:
+        rep["warning"] = (f"{held.n_steps * held.dt:.1f} s of held-out data: too little to "
+                          "cross-validate the false-alarm rate; record more nominal data")
+        return rep
+    traces = Scorer(ckpt).score_episodes(chunks)
+    schema = ckpt.channel_schema()
+    envelope = schema.envelope()
+    exogenous = np.isin(np.arange(len(ckpt.dim_names)), schema.indices("command"))
+    folds = [list(range(0, len(traces), 2)), list(range(1, len(traces), 2))]
+    gap = max(1, int(round(gate_cfg.event_gap_s / held.dt)))
+    events, steps, flagged, by_gate = 0, 0, 0, {}
+    import warnings
+
+    for fit_idx, test_idx in (folds, folds[::-1]):
+        with warnings.catch_warnings():  # short folds warn; the report below says it once
+            warnings.simplefilter("ignore")
+            cal = fit_calibration([traces[i] for i in fit_idx], ckpt.dim_names, gate_cfg,
+                                  envelope=envelope, dt=held.dt, exogenous=exogenous)  # fmt: skip
+        for r in cal.stream([traces[i] for i in test_idx]):
+            alarm = r["risk"] > 1.0
+            events += count_events(alarm, gap)
+            flagged += int(alarm.sum())
+            steps += alarm.size
+            for s in event_starts(alarm, gap):
+                g = max(("local", "global", "range", "cusum"), key=lambda k: r[k][s])
+                by_gate[g] = by_gate.get(g, 0) + 1
+    hours = steps * held.dt / 3600.0
+    rep.update({
+        "events": events,
+        "hours": hours,
+        "per_hour": events / hours if hours > 0 else math.nan,
+        "per_hour_upper": poisson_upper(events, hours, confidence),
+        "anomalous_step_share": flagged / max(steps, 1),
+        "events_by_gate": by_gate,
+    })  # fmt: skip
+    return rep
+
+
+def headline(cv: dict[str, Any], target_per_hour: float) -> list[str]:
+    """The lines printed first after training."""
+    if "per_hour" not in cv:
+        return [f"[bold yellow]warning:[/] {cv['warning']}"]
+    gates = ", ".join(f"{g} {n}" for g, n in sorted(cv["events_by_gate"].items()))
+    lines = [
+        f"[bold]false alarms per hour, cross-validated on {cv['held_out_minutes']:.1f} min of "
+        f"held-out segments: {cv['per_hour']:.1f}/h[/] ({cv['events']} alarm event(s) in "
+        f"{cv['pieces']} pieces; {cv['confidence']:.0%} upper bound {cv['per_hour_upper']:.1f}/h; "
+        f"target {target_per_hour:g}/h); anomalous held-out steps {cv['anomalous_step_share']:.1%}"
+        + (f"; by gate: {gates}" if gates else "")
+    ]
+    if cv["anomalous_step_share"] > MOST_STEPS:
+        lines.append(
+            f"[bold red]warning: this monitor flags {cv['anomalous_step_share']:.0%} of held-out "
+            "nominal steps[/]: do not deploy it; see the fit line below, train on more nominal "
+            "data or use --preset auto"
+        )
+    elif cv["per_hour_upper"] > 0 and cv["per_hour"] > 10 * target_per_hour:
+        lines.append(f"[yellow]warning:[/] held-out false alarms {cv['per_hour']:.1f}/h are more "
+                     f"than 10 times the target {target_per_hour:g}/h")  # fmt: skip
+    return lines
+
+
+def fit_line(fit: dict[str, Any]) -> str:
+    line = (f"fit: training NLL {fit['train_nll']:.2f}, validation NLL {fit['val_nll']:.2f} "
+            f"(gap {fit['gap_nats']:.2f} nats/dim/step; warned above {fit['gap_threshold_nats']:g})")
+    if "warning" in fit:
+        return f"{line}\n[bold yellow]warning:[/] {fit['warning']}"
+    return line
+
+
+def capacity_line(cap: dict[str, Any]) -> str:
+    tried = ", ".join(f"{c['preset']} ({c['parameters']:,} parameters) val NLL {c['val_nll']:.2f}"
+                      for c in cap["candidates"])  # fmt: skip
+    extra = "".join(f"; small data: {k}={v}" for k, v in cap.get("small_data_settings", {}).items())
+    return (f"auto: kept {cap['chosen']} for {cap['train_values']:,} training values "
+            f"(the data rule allows {cap['rule']}); tried {tried}{extra}")
+
+
+def train_summary(record: dict[str, Any], cv: dict[str, Any] | None,
+                  target_per_hour: float | None) -> list[str]:  # fmt: skip
+    """``rapt train``'s result, the held-out false-alarm figure first."""
+    lines = headline(cv, target_per_hour or 0.1) if cv is not None else []
+    if "capacity" in record:
+        lines.append(capacity_line(record["capacity"]))
+    if "fit" in record:
+        lines.append(fit_line(record["fit"]))
+    if "threads_reason" in record:
+        lines.append(f"threads: {record['threads_reason']}")
+    return lines

@@ -1,0 +1,129 @@
+"""Models that fit the data they get: the ``auto`` preset, the overfit warning, and what train
+reports first (the cross-validated false-alarm rate over held-out segments)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from rapt.errors import ConfigError
+from rapt.model.config import AUTO_LADDER, auto_preset, parameter_count, preset
+from rapt.train.report import OVERFIT_GAP_NATS, fit_report
+
+# about 1.7 minutes of training data (10 episodes of 10 s at 50 Hz, 12 dimensions), trained the
+# same way for every model: short windows, validation every 25 updates
+MINUTES_CFG = dict(max_updates=400, eval_every=25, batch_size=16, window=32, burn_in=8)
+
+
+def test_auto_picks_a_smaller_model_for_little_data_than_for_lots():
+    minutes = auto_preset(5_000, 12)  # 1.7 min at 50 Hz
+    hours = auto_preset(500_000, 12)  # 2.8 h
+    assert parameter_count(preset(minutes, 12)) < parameter_count(preset(hours, 12))
+    assert hours == "cpu" and AUTO_LADDER.index(minutes) < AUTO_LADDER.index("cpu")
+    assert auto_preset(10, 12) == AUTO_LADDER[0]  # nothing fits: the smallest
+    with pytest.raises(ConfigError, match="auto"):
+        preset("auto", 12)
+
+
+def test_the_fit_report_warns_with_the_numbers_only_above_the_threshold():
+    bad = fit_report(-0.71, 4.97, 4200, 0.02, 159_000, 4200 * 20)
+    assert bad["gap_nats"] == pytest.approx(5.68)
+    for text in ("4.97", "-0.71", "gap 5.7", "1.4 min", "--preset auto"):
+        assert text in bad["warning"]
+    ok = fit_report(-0.5, -0.5 + 0.9 * OVERFIT_GAP_NATS, 4200, 0.02, 13_000, 84_000)
+    assert "warning" not in ok
+
+
+@pytest.fixture(scope="module")
+def minutes_of_data():
+    from rapt.data import split_episodes
+    from rapt.data.synthetic import generate_oscillators
+
+    return split_episodes(generate_oscillators(12, 10.0, seed=1), (0.7, 0.15, 0.15), seed=0)
+
+
+@pytest.fixture(scope="module")
+def cpu_on_minutes(minutes_of_data):
+    pytest.importorskip("torch")
+    from rapt.train.config import TrainConfig
+    from rapt.train.trainer import train_model
+
+    d = minutes_of_data
+    return train_model(d.train, d.val, preset("cpu", d.train.obs_dim), TrainConfig(**MINUTES_CFG),
+                       progress=False)
+
+
+@pytest.fixture(scope="module")
+def auto_on_minutes(minutes_of_data):
+    pytest.importorskip("torch")
+    from rapt.train.capacity import train_auto
+    from rapt.train.config import TrainConfig
+
+    d = minutes_of_data
+    return train_auto(d.train, d.val, "reconstruction", TrainConfig(**MINUTES_CFG), progress=False)
+
+
+def test_on_minutes_of_data_auto_generalises_with_a_smaller_gap_than_the_cpu_preset(
+    cpu_on_minutes, auto_on_minutes
+):
+    cpu, auto = cpu_on_minutes.train_config, auto_on_minutes.train_config
+    assert auto["capacity"]["chosen"] != "cpu"
+    assert parameter_count(auto_on_minutes.model) < parameter_count(cpu_on_minutes.model)
+    assert auto["fit"]["gap_nats"] < cpu["fit"]["gap_nats"]
+    tried = auto["capacity"]["candidates"]
+    assert len(tried) == 2 and auto["fit"]["val_nll"] == min(c["val_nll"] for c in tried)
+
+
+def test_the_overfit_warning_fires_on_a_memorising_model_and_not_on_a_healthy_one(
+    cpu_on_minutes, auto_on_minutes
+):
+    over = cpu_on_minutes.train_config["fit"]
+    assert over["gap_nats"] > OVERFIT_GAP_NATS and "memorised" in over["warning"]
+    assert "warning" not in auto_on_minutes.train_config["fit"]
+
+
+def test_a_checkpoint_written_before_the_fit_report_still_loads(cpu_on_minutes, tmp_path):
+    from rapt.checkpoint import Checkpoint
+    from rapt.train.config import TrainConfig
+
+    old = {k: v for k, v in cpu_on_minutes.train_config.items()
+           if k not in ("fit", "threads_used", "threads_reason", "capacity", "heldout_cv")}
+    old.pop("input_dropout")
+    ck = Checkpoint.load(cpu_on_minutes.__class__(**{**cpu_on_minutes.__dict__,
+                                                     "train_config": old}).save(tmp_path / "old"))
+    assert TrainConfig.from_record(ck.train_config).input_dropout == 0.0
+
+
+def test_train_prints_the_cross_validated_false_alarm_rate_first_and_stores_it(tmp_path):
+    pytest.importorskip("torch")
+    from rapt.data.synthetic import generate_oscillators
+
+    data = tmp_path / "nominal.npz"
+    generate_oscillators(12, 4.0, seed=2).save(data)
+    out = tmp_path / "ck"
+    r = subprocess.run([sys.executable, "-m", "rapt.cli.main", "train", str(data), "--out", str(out),
+                        "--preset", "micro", "--max-updates", "30"],
+                       capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    lines = [ln for ln in r.stdout.splitlines() if ln.strip()]
+    after = lines[[i for i, ln in enumerate(lines) if "train" in ln and "/30" in ln][-1] + 1 :]
+    assert after[0].startswith("false alarms per hour, cross-validated"), r.stdout
+    rec = json.loads((out / "config.json").read_text())["train"]
+    cv = rec["heldout_cv"]
+    assert cv["pieces"] >= 4 and cv["per_hour_upper"] >= cv["per_hour"] >= 0
+    assert f"{cv['per_hour']:.1f}/h" in after[0]
+    assert "fit" in rec and rec["threads_used"] >= 1
+
+
+def test_auto_cannot_resume(tmp_path):
+    from rapt.data.synthetic import generate_oscillators
+
+    data = tmp_path / "nominal.npz"
+    generate_oscillators(6, 2.0, seed=2).save(data)
+    r = subprocess.run([sys.executable, "-m", "rapt.cli.main", "train", str(data), "--out",
+                        str(tmp_path / "ck"), "--resume"], capture_output=True, text=True,
+                       timeout=300)  # fmt: skip
+    assert r.returncode == 2 and "--resume" in r.stderr and "auto" in r.stderr
