@@ -12,10 +12,19 @@ loop on the rest (analytical redundancy)::
                   │                                                  ▼
     mu_{t+1} ◄── monitor.step(o'_t, a_t) ──► verdict ──► observe(verdict): new channels
 
+Substitution by source: with an estimate attached (:class:`ChannelEstimate`, such as the kinematic
+orientation of :mod:`rapt.monitor.orientation`), channels whose role is in
+``SubstitutionConfig.estimate_roles`` (default the IMU: ``gyro`` and ``gravity``) take the
+estimate's value instead of the prediction, and the estimate stops reading those channels while
+they are substituted; the other channels (the joints) keep the model's prediction. Without an
+estimate every channel comes from the prediction.
+
 Per channel, a substitution lasts until its raw reading has agreed with the prediction for
 ``release_s`` (``|o - mu| <= release_sigma * sigma * sqrt(1 + k)``, k the steps substituted so far
 up to ``drift_s``: the open-loop prediction drifts, so the band widens with it; and not frozen),
-or until ``max_s``. A channel flagged again within ``rearm_s`` of its release is held to the
+or until ``max_s``; a channel from an estimate is released once its reading has agreed with the
+estimate within ``release_sigma`` times the estimate's standard deviation (no widening: the
+estimate does not drift). A channel flagged again within ``rearm_s`` of its release is held to the
 bound (no flapping between a biased reading and its prediction). At the bound, or when more than ``max_fraction`` of the sensor channels are flagged at once (a
 fault that corrupts everything, such as a stale state estimate, leaves nothing to predict from),
 :attr:`ChannelSubstitution.escalated` is set and the caller switches to its fallback response.
@@ -30,7 +39,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -44,6 +53,8 @@ SENSOR_ROLES = ("gyro", "gravity", "orientation", "linear_acc", "joint_pos", "jo
 VECTOR_ROLES = ("gyro", "gravity", "orientation", "linear_acc")
 """Roles measured as one vector by one device: a fault on one axis is taken to hit all axes."""
 CAUSES = ("sensor", "latency", "actuator", "contact", "unknown")
+SOURCES = ("prediction", "estimate")
+"""Where a substituted channel's value comes from: the monitor's prediction or an attached estimate."""
 RESPONSES = ("substitute", "stand", "hold", "stop")
 
 
@@ -79,6 +90,10 @@ class SubstitutionConfig:
     escalate_unsubstitutable: bool = True
     """A flagged sensor channel whose role is not in ``roles`` (say the IMU, when the model cannot
     predict it open loop) escalates at once: substituting the rest would not remove the fault."""
+    estimate_roles: tuple[str, ...] = ("gyro", "gravity")
+    """Roles whose substituted value comes from the attached :class:`ChannelEstimate`, when there
+    is one and it provides the channel (the kinematic orientation: the IMU); the other roles, and
+    every role without an estimate, come from the prediction."""
     settle_s: float = 0.2
     """Channels the model gates name are taken during this long after a substitution starts;
     later only frozen channels and readings outside the envelope are added: with some inputs
@@ -86,6 +101,7 @@ class SubstitutionConfig:
 
     def __post_init__(self) -> None:
         bad = [r for r in self.roles if r not in SENSOR_ROLES]
+        bad += [r for r in self.estimate_roles if r not in SENSOR_ROLES]
         if bad:
             raise ConfigError(f"SubstitutionConfig.roles has {bad}; substitutable roles: "
                               f"{', '.join(SENSOR_ROLES)}")  # fmt: skip
@@ -110,6 +126,24 @@ def envelope(schema: ChannelSchema, range_lo, range_hi) -> tuple[np.ndarray, np.
     return lo.astype(np.float32), hi.astype(np.float32)
 
 
+class ChannelEstimate(Protocol):
+    """A second source of some channels' values, computed from the other channels (analytical
+    redundancy), e.g. :class:`rapt.monitor.orientation.OrientationEstimator` for the IMU."""
+
+    def provides(self) -> tuple[np.ndarray, np.ndarray]:
+        """(indices (k,), standard deviations (k,)): the channels it estimates, and the typical
+        error of each on nominal operation (physical units)."""
+        ...
+
+    def reset(self) -> None: ...
+
+    def update(self, obs: np.ndarray, trusted: bool, out: np.ndarray) -> None:
+        """One step on ``obs`` (D,), whose substituted channels are already replaced; ``trusted``:
+        the estimated channels' own readings may be used. Writes the estimates into ``out`` (D,)
+        at its indices."""
+        ...
+
+
 class ChannelSubstitution:
     """Which channels are replaced by the prediction, per step of one stream.
 
@@ -122,11 +156,14 @@ class ChannelSubstitution:
         dt: control period (s).
         config: timing and scope.
         staleness: a fitted :class:`StalenessGuard` run on the raw readings (None: not used).
+        estimate: a :class:`ChannelEstimate` the roles in ``config.estimate_roles`` come from
+            (None: everything from the prediction).
     """
 
     def __init__(self, schema: ChannelSchema, lo: np.ndarray, hi: np.ndarray, dt: float,
                  config: SubstitutionConfig | None = None,
-                 staleness: StalenessGuard | None = None) -> None:  # fmt: skip
+                 staleness: StalenessGuard | None = None,
+                 estimate: ChannelEstimate | None = None) -> None:  # fmt: skip
         self.config = cfg = config or SubstitutionConfig()
         d = len(schema)
         self.schema, self.dim_names = schema, schema.names
@@ -159,14 +196,31 @@ class ChannelSubstitution:
         self._released = np.zeros(d, np.int64)
         self._sticky = np.zeros(d, bool)
         self._outside = np.zeros(d, bool)
+        self.estimate = estimate
+        self.from_estimate = np.zeros(d, bool)
+        """(D,) channels whose substituted value comes from :attr:`estimate`."""
+        self._est_sd = np.zeros(d, np.float32)
+        if estimate is not None:
+            idx, sd = estimate.provides()
+            idx = np.asarray(idx, np.int64)
+            if idx.size and (idx.min() < 0 or idx.max() >= d):
+                raise ConfigError(f"the estimate provides channels {idx.tolist()}, outside 0..{d - 1}")
+            self.from_estimate[idx] = [schema.channels[j].role in cfg.estimate_roles for j in idx]
+            self.from_estimate &= self.allowed
+            self._est_sd[idx] = np.asarray(sd, np.float32)
+        self._src = np.zeros(d, np.float32)
+        self._est_in = np.zeros(d, np.float32)
+        self._est_out = np.zeros(d, np.float64)
         self.reset()
 
     @classmethod
     def from_monitor(cls, monitor, schema: ChannelSchema | None = None,
-                     config: SubstitutionConfig | None = None, dt: float = 0.02) -> ChannelSubstitution:  # fmt: skip
+                     config: SubstitutionConfig | None = None, dt: float = 0.02,
+                     estimate: ChannelEstimate | None = None) -> ChannelSubstitution:  # fmt: skip
         """Built from a :class:`~rapt.monitor.Monitor`: its calibration's range bounds fill the
         envelope where ``schema`` (default: every channel ``other``, nothing substitutable)
-        declares none; its staleness statistics find frozen channels."""
+        declares none; its staleness statistics find frozen channels; ``estimate``: the source
+        of the ``estimate_roles`` channels (see :class:`ChannelEstimate`)."""
         names = list(monitor.dim_names)
         schema = schema or ChannelSchema.unknown(names)
         schema.check_names(names, where="monitor")
@@ -175,7 +229,7 @@ class ChannelSubstitution:
         guard = None
         if cal.staleness is not None:
             guard = StalenessGuard.from_dict(cal.staleness)
-        return cls(schema, lo, hi, dt, config, guard)
+        return cls(schema, lo, hi, dt, config, guard, estimate)
 
     def reset(self) -> None:
         """Start a new episode: nothing substituted, not escalated."""
@@ -196,6 +250,8 @@ class ChannelSubstitution:
         """(D,) channels substituted at any step since the reset."""
         if self.guard is not None:
             self.guard.reset()
+        if self.estimate is not None:
+            self.estimate.reset()
 
     def flag(self, channels) -> None:
         """Substitute ``channels`` (names or indices) from the next :meth:`begin` on. A sensor
@@ -236,16 +292,31 @@ class ChannelSubstitution:
         np.less(raw, self._lo_far, out=self._outside)
         self._outside |= raw > self._hi_far
         if mean is None or std is None:
+            if self.estimate is not None:  # keep the estimate running on the raw reading
+                self.estimate.update(raw, True, self._est_out)
             return self.out
         act = self.active
         self.t += 1
-        if act.any():  # release channels whose reading agrees with the prediction again
-            np.subtract(raw, mean, out=self._tmp)
+        src = self._src  # this step's replacement values: the prediction, the estimate
+        np.clip(mean, self.lo, self.hi, out=src)
+        if self.estimate is not None:
+            # the estimate reads the joints as substituted, and not its own channels while they
+            # are substituted (or about to be)
+            held = act | self._pending
+            np.copyto(self._est_in, raw)
+            np.copyto(self._est_in, src, where=held & ~self.from_estimate)
+            self.estimate.update(self._est_in, not (held & self.from_estimate).any(), self._est_out)
+            np.clip(self._est_out, self.lo, self.hi, out=self._tmp, casting="unsafe")
+            np.copyto(src, self._tmp, where=self.from_estimate)
+        if act.any():  # release channels whose reading agrees with their source again
+            np.subtract(raw, src, out=self._tmp)
             np.abs(self._tmp, out=self._tmp)
             np.minimum(self._since, self.drift_steps, out=self._band, casting="unsafe")
             self._band += 1.0
             np.sqrt(self._band, out=self._band)
             self._band *= self.config.release_sigma * std
+            if self.estimate is not None:  # the estimate does not drift: a fixed band
+                np.copyto(self._band, self.config.release_sigma * self._est_sd, where=self.from_estimate)
             np.less_equal(self._tmp, self._band, out=self._ok)
             if frozen is not None:
                 self._ok &= ~frozen
@@ -276,8 +347,7 @@ class ChannelSubstitution:
         elif self._started < 0:
             self._started = self.t
         if act.any():
-            np.clip(mean, self.lo, self.hi, out=self._tmp)
-            np.copyto(self.out, self._tmp, where=act)
+            np.copyto(self.out, src, where=act)
             self.steps_substituted += 1
             self.ever |= act
         return self.out
@@ -379,5 +449,5 @@ class ResponsePolicy:
         return "unknown", ["no physical relation broke"]
 
 
-__all__ = ["CAUSES", "ChannelSubstitution", "ResponsePolicy", "SENSOR_ROLES", "SubstitutionConfig",
-           "envelope"]  # fmt: skip
+__all__ = ["CAUSES", "ChannelEstimate", "ChannelSubstitution", "ResponsePolicy", "SENSOR_ROLES",
+           "SOURCES", "SubstitutionConfig", "envelope"]  # fmt: skip

@@ -12,7 +12,9 @@ Responses:
   prediction, clamped into the channel envelope, for the policy and for the monitor's next input
   (:mod:`rapt.monitor.substitute`). When a substitution passes its bound, too many channels are
   flagged, or an alarm names no sensor channel within ``name_within_s``, it escalates to
-  ``fallback`` (default ``stand``; an ongoing substitution continues under it).
+  ``fallback`` (default ``stand``; an ongoing substitution continues under it). With
+  ``estimate=True`` the IMU channels (gyro, gravity) come from the kinematic orientation estimate
+  (:mod:`rapt.monitor.orientation`) instead of the prediction; the joints keep the prediction.
 * ``auto``: the response by cause: 0.5 s after the first alarm (substituting meanwhile) the
   physical consistency checks of the log so far pick a cause, and the
   :class:`~rapt.monitor.substitute.ResponsePolicy` table its response (sensor -> ``substitute``,
@@ -37,7 +39,7 @@ from rapt.integrations.accommodation import cause_at_detection
 from rapt.monitor import Monitor
 from rapt.monitor.substitute import ChannelSubstitution, ResponsePolicy, SubstitutionConfig
 from rapt.sim.rollout import HookResponse, Simulator, StepInfo
-from rapt.sim.scene import CONTROL_DT
+from rapt.sim.scene import CONTROL_DT, DEFAULT_POSE, JOINTS
 from rapt.sim.sensors import action_names
 
 RESPONSES = ("substitute", "auto", "stand", "hold", "stop")
@@ -64,6 +66,9 @@ class MonitorInTheLoop:
         policy: the cause -> response table of ``auto``.
         fallback: the response a substitution escalates to (``stand``, ``hold`` or ``stop``).
         name_within_s: an alarm that names no substitutable channel this long escalates.
+        estimate: the source of the IMU channels when they are substituted: ``True`` for the
+            G1's kinematic orientation (:func:`orientation_estimate`), a
+            :class:`~rapt.monitor.substitute.ChannelEstimate`, or ``False`` (the prediction).
     """
 
     def __init__(self, monitor: Monitor, sim: Simulator,
@@ -72,7 +77,7 @@ class MonitorInTheLoop:
                  substitution: SubstitutionConfig | None = None,
                  policy: ResponsePolicy | None = None,
                  fallback: Literal["stand", "hold", "stop"] = "stand",
-                 name_within_s: float = 0.5) -> None:  # fmt: skip
+                 name_within_s: float = 0.5, estimate=False) -> None:  # fmt: skip
         if response not in RESPONSES:
             raise ConfigError(f"response={response!r}; choose one of {RESPONSES}")
         if fallback not in ("stand", "hold", "stop"):
@@ -88,7 +93,10 @@ class MonitorInTheLoop:
                 from rapt.sim.sensors import channel_schema
 
                 schema = channel_schema(sim.task, sim.g1)
-            self.sub = ChannelSubstitution.from_monitor(monitor, schema, substitution, CONTROL_DT)
+            if estimate is True:
+                estimate = orientation_estimate(sim, schema)
+            self.sub = ChannelSubstitution.from_monitor(monitor, schema, substitution, CONTROL_DT,
+                                                        estimate=estimate or None)  # fmt: skip
             d = len(monitor.dim_names)
             self._mu, self._sd = np.zeros(d, np.float32), np.zeros(d, np.float32)
         # a frozen channel is sensor evidence on its own: substitute it before any alarm
@@ -211,3 +219,14 @@ class MonitorInTheLoop:
     def steps_substituted(self) -> np.ndarray:
         """(T,) bool: the steps of the last episode on which a channel was substituted."""
         return np.asarray(self._steps, bool)
+
+
+def orientation_estimate(sim: Simulator, schema: ChannelSchema | None = None, config=None):
+    """The kinematic orientation estimate of the simulated G1 (its MJCF, the default pose the
+    observation's joint positions are relative to), on ``schema``'s channels."""
+    from rapt.monitor.orientation import OrientationEstimator
+    from rapt.sim.sensors import channel_schema
+
+    schema = schema or channel_schema(sim.task, sim.g1)
+    return OrientationEstimator(sim.g1.model, schema, dict(zip(JOINTS, DEFAULT_POSE.tolist())),
+                                dt=CONTROL_DT, config=config)  # fmt: skip
