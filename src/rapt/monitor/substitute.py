@@ -123,7 +123,8 @@ def envelope(schema: ChannelSchema, range_lo, range_hi) -> tuple[np.ndarray, np.
     lo, hi = schema.envelope()
     lo = np.where(np.isnan(lo), np.asarray(range_lo, np.float64), lo)
     hi = np.where(np.isnan(hi), np.asarray(range_hi, np.float64), hi)
-    return lo.astype(np.float32), hi.astype(np.float32)
+    with np.errstate(over="ignore"):  # a channel without any range limit (+-1e300): +-inf
+        return lo.astype(np.float32), hi.astype(np.float32)
 
 
 class ChannelEstimate(Protocol):
