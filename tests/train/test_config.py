@@ -46,10 +46,14 @@ def test_missing_or_malformed_config_is_a_config_error():
 
 def test_training_record_sets_the_run_results_aside():
     """A checkpoint's training record (config + run results) gives back the config; other keys fail."""
-    record = {**TrainConfig(max_updates=9).to_dict(), "device_used": "cpu", "stopped_early": False,
+    before = {**TrainConfig(max_updates=9).to_dict(), "device_used": "cpu", "stopped_early": False,
               "updates": 9, "best_val_nll": -1.0}  # fmt: skip
+    record = {**before, "threads_used": 1, "threads_reason": "1 thread", "fit": {"gap_nats": 0.1},
+              "capacity": {"chosen": "tiny"}, "heldout_cv": {"per_hour": 0.0}}  # fmt: skip
     assert set(RUN_RESULT_KEYS) <= set(record)
     assert TrainConfig.from_record(record) == TrainConfig(max_updates=9)
+    before.pop("input_dropout")  # written before the fit report and input dropout existed
+    assert TrainConfig.from_record(before) == TrainConfig(max_updates=9)
     with pytest.raises(ConfigError, match="'learning_rate'"):
         TrainConfig.from_record({**record, "learning_rate": 1.0})
 

@@ -26,14 +26,27 @@ def _minutes(steps: int, dt: float) -> str:
     return f"{m:.1f} min" if m >= 0.95 else f"{steps * dt:.0f} s"
 
 
+WORST_DIMS = 3
+"""Dimensions with the largest gap named in the report."""
+
+
 def fit_report(train_nll: float, val_nll: float, train_steps: int, dt: float,
-               parameters: int, values: int) -> dict[str, Any]:  # fmt: skip
+               parameters: int, values: int, dims=None) -> dict[str, Any]:  # fmt: skip
     """The fit record stored in the checkpoint's training entry (``train_config["fit"]``).
 
     ``values`` is the number of training numbers (steps x observation dimensions), set against
-    ``parameters``. A ``warning`` is present when the gap exceeds :data:`OVERFIT_GAP_NATS`.
+    ``parameters``. ``dims`` (names, per-dimension training NLL, per-dimension validation NLL)
+    adds the dimensions with the largest gap: a few channels that barely moved in training can
+    carry the whole gap. A ``warning`` is present when the gap exceeds :data:`OVERFIT_GAP_NATS`.
     """
     gap = val_nll - train_nll
+    worst: list[dict[str, Any]] = []
+    if dims is not None:
+        names, tr, va = dims
+        d_gap = [float(v - t) for t, v in zip(tr, va)]
+        order = sorted(range(len(names)), key=lambda i: -d_gap[i] if math.isfinite(d_gap[i]) else -math.inf)
+        worst = [{"name": names[i], "train_nll": float(tr[i]), "val_nll": float(va[i]),
+                  "gap_nats": d_gap[i]} for i in order[:WORST_DIMS]]  # fmt: skip
     rep: dict[str, Any] = {
         "train_nll": train_nll,
         "val_nll": val_nll,
@@ -43,6 +56,8 @@ def fit_report(train_nll: float, val_nll: float, train_steps: int, dt: float,
         "parameters": parameters,
         "train_values": values,
     }
+    if worst:
+        rep["largest_gaps"] = worst
     if not math.isfinite(gap) or gap > OVERFIT_GAP_NATS:
         rep["warning"] = (
             f"validation NLL {val_nll:.2f} vs training {train_nll:.2f} (gap {gap:.1f} nats per "
@@ -51,4 +66,8 @@ def fit_report(train_nll: float, val_nll: float, train_steps: int, dt: float,
             f"{values:,} training values) and will flag new nominal data; use --preset auto (sized "
             "to the data), a smaller preset, or record more nominal data"
         )
+        if worst:
+            rep["warning"] += "; largest gaps: " + ", ".join(
+                f"{w['name']} (training {w['train_nll']:.1f}, validation {w['val_nll']:.1f})"
+                for w in worst)  # fmt: skip
     return rep

@@ -56,20 +56,26 @@ def _padded(sampler: WindowSampler) -> tuple[torch.Tensor, torch.Tensor, torch.T
 
 
 @torch.no_grad()
-def evaluate_nll(net: RaptNet, data: tuple[torch.Tensor, torch.Tensor, torch.Tensor], chunk: int = 64) -> float:
-    """Mean per-dimension NLL over whole episodes run from a zero state (as deployed)."""
+def evaluate_nll_per_dim(net: RaptNet, data: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+                         chunk: int = 64) -> np.ndarray:  # fmt: skip
+    """Mean NLL of each dimension (D,) over whole episodes run from a zero state (as deployed)."""
     net.eval()
     dev = next(net.parameters()).device
     x, y, m = data
-    total, count = 0.0, 0.0
+    total, count = None, 0.0
     for s in range(0, x.shape[0], chunk):
         xs, ys, ms = (a[s : s + chunk].to(dev) for a in (x, y, m))
         mu, lv, _ = net(xs)
-        nll = gaussian_nll(ys, mu, lv).mean(-1)
-        total += float((nll * ms).sum())
+        part = (gaussian_nll(ys, mu, lv) * ms[..., None]).sum((0, 1)).double().cpu().numpy()
+        total = part if total is None else total + part
         count += float(ms.sum())
     net.train()
     return total / max(count, 1.0)
+
+
+def evaluate_nll(net: RaptNet, data: tuple[torch.Tensor, torch.Tensor, torch.Tensor], chunk: int = 64) -> float:
+    """Mean per-dimension NLL over whole episodes run from a zero state (as deployed)."""
+    return float(evaluate_nll_per_dim(net, data, chunk).mean())
 
 
 FIT_EPISODES = 64
@@ -173,10 +179,12 @@ def train_model(
     # the training NLL as the validation NLL is taken: best weights, whole episodes, zero state
     net.load_state_dict(best)
     fz, fza = _normalised(_fit_subset(train), obs_norm, act_norm)
-    train_nll = evaluate_nll(net, _padded(WindowSampler(fz, fza, dynamics, cfg.window, cfg.burn_in, 0.0)))
-    val_nll = info["best_val"] if math.isfinite(info["best_val"]) else evaluate_nll(net, val_data)
-    fit = fit_report(train_nll, val_nll, int(sampler.lengths.sum()), train.dt, n_params,
-                     int(sampler.lengths.sum()) * train.obs_dim)
+    train_dims = evaluate_nll_per_dim(net, _padded(WindowSampler(fz, fza, dynamics, cfg.window,
+                                                                 cfg.burn_in, 0.0)))
+    val_dims = evaluate_nll_per_dim(net, val_data)
+    fit = fit_report(float(train_dims.mean()), float(val_dims.mean()), int(sampler.lengths.sum()),
+                     train.dt, n_params, int(sampler.lengths.sum()) * train.obs_dim,
+                     dims=(list(train.dim_names), train_dims, val_dims))
     weights = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in best.items()}
     return Checkpoint(
         model=model_cfg,
