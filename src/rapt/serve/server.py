@@ -42,6 +42,8 @@ from rapt.errors import ConfigError
 SAFETY = ("off", "flag", "damp")
 RATE_PROBE = 3
 """Fewest state intervals measured at the start of a segment when ``state_hz`` is not given."""
+HISTORY = 512
+"""Samples each state and command reader keeps between wakes (1 s at 500 Hz)."""
 WAKE_NS = 100_000_000
 """Longest single wait on the bus (100 ms), so that SIGINT/SIGTERM stop the server promptly."""
 
@@ -155,12 +157,13 @@ class Server:
         self.layout = G1Layout(_load_mapping(cfg.mapping), ck.dim_names, ck.action_names,
                                cfg.action_scale)
         self.bus = dds.Bus(cfg.domain, cfg.interface)
-        self.state_r = self.bus.reader("rt/lowstate", idl.LowState_)
+        # a second of the G1's 500 Hz stream: a process the OS pauses that long loses nothing
+        self.state_r = self.bus.reader("rt/lowstate", idl.LowState_, depth=HISTORY)
         self.ws = WaitSet(self.bus.participant)
         self.ws.attach(dds.condition(self.state_r))
         self.cmd_r = self.twist_r = None
         if self.layout.needs_lowcmd:
-            self.cmd_r = self.bus.reader("rt/lowcmd", idl.LowCmd_)
+            self.cmd_r = self.bus.reader("rt/lowcmd", idl.LowCmd_, depth=HISTORY)
             self.ws.attach(dds.condition(self.cmd_r))
         if self.layout.needs_command:
             self.twist_r = self.bus.reader("rt/cmd_vel", idl.Twist_, depth=4)
@@ -400,9 +403,9 @@ class Server:
             if self.guard.read():
                 break
             now = time.monotonic_ns()
-            events = [(ts, 0, d) for d, ts in dds.take_raw(self.state_r)]
+            events = [(ts, 0, d) for d, ts in dds.take_raw(self.state_r, HISTORY)]
             if self.cmd_r is not None:
-                events += [(ts, 1, d) for d, ts in dds.take_raw(self.cmd_r)]
+                events += [(ts, 1, d) for d, ts in dds.take_raw(self.cmd_r, HISTORY)]
             if self.twist_r is not None:
                 for tw in dds.take_valid(self.twist_r, 8):
                     events.append((tw.sample_info.source_timestamp, 2, tw))
