@@ -90,6 +90,12 @@ def test_the_schema_gets_position_velocity_effort_and_sensor_envelopes(tmp_path)
     assert sorted(got.filled) == ["act_hip", "dq_wheel", "gyro_x", "q_hip", "q_knee", "tau_knee"]
 
 
+def test_the_schema_method_reads_the_file(tmp_path):
+    s = _schema().with_robot_limits(_tiny(tmp_path), gyro_range=10.0)
+    assert (s["q_knee"].lo, s["q_knee"].hi, s["gyro_x"].hi) == (0.0, 2.5, 10.0)
+    assert not s["act_hip"].has_envelope  # no action clip given
+
+
 def test_declared_limits_are_kept_unless_overwritten_and_scaled_channels_convert(tmp_path):
     base = ChannelSchema((ChannelSpec("q_knee", "joint_pos", joint="knee", lo=0.1, hi=1.0),
                           ChannelSpec("dq_knee_deg", "joint_vel", joint="knee")), source="t")  # fmt: skip

@@ -168,6 +168,17 @@ class ChannelSchema:
         )
         return replace(self, channels=chans)
 
+    def with_robot_limits(self, description: str | Path | Any = None, **kwargs: Any) -> ChannelSchema:
+        """A copy with envelopes from the robot's description: ``description`` is a URDF or MJCF
+        path or a :class:`rapt.envelopes.RobotLimits` (None: only the sensor ranges); keywords
+        (``offsets``, ``gyro_range``, ``action_clip``, ``overwrite``) as in
+        :func:`rapt.envelopes.apply_limits`."""
+        from rapt.envelopes import RobotLimits, apply_limits, read_limits
+
+        limits = description if isinstance(description, RobotLimits) or description is None \
+            else read_limits(description)  # fmt: skip
+        return apply_limits(self, limits, **kwargs).schema
+
     @staticmethod
     def unknown(dim_names: Iterable[str], source: str = "undeclared") -> ChannelSchema:
         """Every channel ``other`` and without limits: nothing role-specific can run."""
