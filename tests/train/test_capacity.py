@@ -66,23 +66,49 @@ def auto_on_minutes(minutes_of_data):
     return train_auto(d.train, d.val, "reconstruction", TrainConfig(**MINUTES_CFG), progress=False)
 
 
-def test_on_minutes_of_data_auto_generalises_with_a_smaller_gap_than_the_cpu_preset(
+def test_auto_trains_cpu_alone_on_lots_of_data_and_beside_a_data_sized_model_on_minutes():
+    from rapt.train.capacity import candidates
+
+    assert candidates(500_000, 12, 0, "reconstruction") == ["cpu"]
+    small = candidates(5_000, 12, 0, "reconstruction")
+    assert small[0] == "cpu" and len(small) == 2
+    assert parameter_count(preset(small[1], 12)) < parameter_count(preset("cpu", 12))
+
+
+def test_on_minutes_of_data_auto_keeps_the_candidate_with_the_lower_validation_nll(
     cpu_on_minutes, auto_on_minutes
 ):
     cpu, auto = cpu_on_minutes.train_config, auto_on_minutes.train_config
-    assert auto["capacity"]["chosen"] != "cpu"
-    assert parameter_count(auto_on_minutes.model) < parameter_count(cpu_on_minutes.model)
-    assert auto["fit"]["gap_nats"] < cpu["fit"]["gap_nats"]
     tried = auto["capacity"]["candidates"]
-    assert len(tried) == 2 and auto["fit"]["val_nll"] == min(c["val_nll"] for c in tried)
+    assert [c["preset"] for c in tried] == ["cpu", auto["capacity"]["rule"]]
+    assert auto["fit"]["val_nll"] == min(c["val_nll"] for c in tried)
+    # its cpu candidate is the cpu run (same data, config and seed): never worse than cpu alone
+    assert tried[0]["val_nll"] == pytest.approx(cpu["fit"]["val_nll"], abs=1e-6)
+    assert auto["fit"]["val_nll"] <= cpu["fit"]["val_nll"] + 1e-9
+    assert auto["capacity"]["chosen"] == min(tried, key=lambda c: c["val_nll"])["preset"]
+
+
+@pytest.fixture(scope="module")
+def tiny_on_more_data():
+    pytest.importorskip("torch")
+    from rapt.data import split_episodes
+    from rapt.data.synthetic import generate_oscillators
+    from rapt.train.config import TrainConfig
+    from rapt.train.trainer import train_model
+
+    d = split_episodes(generate_oscillators(40, 10.0, seed=5), (0.7, 0.15, 0.15), seed=0)
+    cfg = TrainConfig(max_updates=300, eval_every=50, batch_size=16, window=32, burn_in=8)
+    return train_model(d.train, d.val, preset("tiny", d.train.obs_dim), cfg, progress=False)
 
 
 def test_the_overfit_warning_fires_on_a_memorising_model_and_not_on_a_healthy_one(
-    cpu_on_minutes, auto_on_minutes
+    cpu_on_minutes, tiny_on_more_data
 ):
-    over = cpu_on_minutes.train_config["fit"]
+    over = cpu_on_minutes.train_config["fit"]  # 149k parameters for 60k training values
     assert over["gap_nats"] > OVERFIT_GAP_NATS and "memorised" in over["warning"]
-    assert "warning" not in auto_on_minutes.train_config["fit"]
+    assert len(over["largest_gaps"]) == 3 and over["largest_gaps"][0]["name"] in over["warning"]
+    healthy = tiny_on_more_data.train_config["fit"]  # 14k parameters for 168k training values
+    assert healthy["gap_nats"] < OVERFIT_GAP_NATS and "warning" not in healthy
 
 
 def test_a_checkpoint_written_before_the_fit_report_still_loads(cpu_on_minutes, tmp_path):

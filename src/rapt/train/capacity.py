@@ -3,9 +3,10 @@
 1. The data rule (:func:`rapt.model.config.auto_preset`) takes the largest preset of the ladder
    ``micro < tiny < small < cpu`` with at most one parameter per
    :data:`~rapt.model.config.VALUES_PER_PARAMETER` training values (steps x dimensions).
-2. Validation: that preset and the next smaller one are both trained (early stopping on the
-   validation episodes) and the one with the lower validation NLL is kept. The smaller candidate
-   costs a fraction of the larger, so the choice adds well under half a training run.
+2. Validation: when that preset is smaller than ``cpu``, both it and ``cpu`` are trained (early
+   stopping on the validation episodes) and the one with the lower validation NLL is kept. On
+   enough data (the rule gives ``cpu``) only ``cpu`` trains, as before ``auto`` existed. The
+   smaller candidate costs a fraction of ``cpu``'s training.
 3. On little data (under :data:`SMALL_DATA_MINUTES` of training episodes) the regularisation
    measured to help there is switched on (:data:`SMALL_DATA_TRAINING`), unless the caller set
    those fields away from their defaults.
@@ -41,9 +42,14 @@ updates so early stopping restores weights from before the model starts memorisi
 
 
 def candidates(train_steps: int, obs_dim: int, action_dim: int, objective: Objective) -> list[str]:
-    """The presets ``auto`` trains, largest first: the data rule's choice and the next smaller."""
-    top = AUTO_LADDER.index(auto_preset(train_steps, obs_dim, action_dim, objective))
-    return [AUTO_LADDER[i] for i in range(top, max(-1, top - 2), -1)]
+    """The presets ``auto`` trains, largest first: ``cpu`` (the top of :data:`AUTO_LADDER`), and
+    the data rule's choice when it is smaller.
+
+    Measured on 1.8 min of data (docs/core.md), ``cpu`` had the lower validation NLL on both the
+    synthetic system and the Husky log, so the data rule alone would have chosen worse models; it
+    proposes the small candidate and validation decides."""
+    rule = auto_preset(train_steps, obs_dim, action_dim, objective)
+    return [AUTO_LADDER[-1]] + ([rule] if rule != AUTO_LADDER[-1] else [])
 
 
 def small_data_config(cfg: TrainConfig, train: Episodes) -> tuple[TrainConfig, dict[str, Any]]:
