@@ -52,15 +52,21 @@ class OrientationConfig:
     tilt_tau_s: float = 0.25
     """Time constant of the correction towards the kinematic tilt while the IMU is trusted."""
     tilt_tau_kin_s: float = 0.06
-    """The same when the IMU is not trusted (the propagation then uses the noisier kinematic rate)."""
+    """The same when the IMU is not trusted (named faulty: its rate may be rotated or biased, or
+    frozen and replaced by the noisier kinematic rate)."""
     rate_tau_s: float = 0.02
     """Low-pass time constant of the kinematic rate when it replaces the gyro (the encoders'
     velocity noise passes through the leg's Jacobian; 0: unfiltered)."""
     bias_tau_s: float = 2.0
     """Time constant of the gyro-bias estimate (gyro minus kinematic rate, low-passed)."""
-    bias_gate: float = 0.6
-    """Rate innovations larger than this (rad/s, from the bias) are left out of the bias estimate
-    (a stance change, a foot that slips)."""
+    bias_tau_named_s: float = 0.5
+    """The same once the IMU is named faulty (a bias that appeared is learned quickly)."""
+    bias_gate: float = 0.3
+    """Rate innovations (gyro minus kinematic rate minus bias) are clipped to this norm (rad/s)
+    before they enter the bias estimate: a stance change or a slipping foot moves it little, a
+    new bias is still learned."""
+    frozen_steps: int = 2
+    """A gyro reading unchanged (bit for bit) this many steps in a row is frozen."""
     max_bias: float = 1.0
     """The bias estimate is kept within +-this (rad/s)."""
     depth_scale_m: float = 0.01
@@ -85,10 +91,12 @@ class OrientationConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"OrientationConfig.{name}={v!r} must be a finite number > 0")
-        for name in ("depth_scale_m", "rate_scale", "gravity_std", "gyro_std"):
+        for name in ("depth_scale_m", "rate_scale", "gravity_std", "gyro_std", "bias_tau_named_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"OrientationConfig.{name}={v!r} must be a finite number > 0")
+        if not (isinstance(self.frozen_steps, int) and self.frozen_steps >= 1):
+            raise ConfigError(f"OrientationConfig.frozen_steps={self.frozen_steps!r} must be an int >= 1")
         for name in ("lookahead_s", "hysteresis", "rate_tau_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -193,6 +201,10 @@ class OrientationEstimator:
         self.w_kin = np.zeros(3)
         """(3,) the stance foot's kinematic rate at the last step."""
         self.steps = 0
+        self.gyro_frozen = False
+        """The gyro reading has not changed for ``frozen_steps``: its rate is not used."""
+        self._same = 0
+        self._last_gyro = np.full(3, np.nan)
         self.data.qpos[:] = 0.0
         self.data.qpos[3] = 1.0  # the base at the origin, level: positions are in its frame
         self.data.qvel[:] = 0.0
@@ -238,15 +250,34 @@ class OrientationEstimator:
         return self.g_kin, self.w_kin
 
     def step(self, obs, trust_imu: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """One control step on the raw observation ``obs`` (D,). ``trust_imu=False``: the gyro
-        and gravity readings are not used. Returns (gravity, gyro), reused (3,) buffers."""
+        """One control step on the raw observation ``obs`` (D,). Returns (gravity, gyro), reused
+        (3,) buffers.
+
+        ``trust_imu=False`` (the IMU was named faulty): its gravity reading is never used (it is
+        read only to start from while trusted), and its gyro only through the bias state, which
+        then adapts faster (``bias_tau_named_s``), and not at all while it is frozen (unchanged
+        for ``frozen_steps``): the rate is then the kinematic one. A rotated or biased IMU so
+        still gives a low-noise rate, corrected, and a gravity direction from the kinematics; a
+        frozen one gives the kinematics alone.
+        """
         obs = np.asarray(obs)
         cfg, dt = self.config, self.dt
-        if trust_imu:
-            gyro = obs[self.gyro_idx].astype(np.float64)
-            ref = gyro - self.bias
+        gyro = obs[self.gyro_idx].astype(np.float64)
+        if np.array_equal(gyro, self._last_gyro):
+            self._same += 1
         else:
-            ref = self.gyro if self.steps else None
+            self._same = 0
+            self._last_gyro[:] = gyro
+        self.gyro_frozen = self._same >= cfg.frozen_steps
+        use_gyro = trust_imu or not self.gyro_frozen
+        # the rate that helps pick the stance foot: the trusted gyro, else the last estimate when
+        # it is the kinematic one (a named gyro may still carry a bias the state has not learned)
+        if trust_imu:
+            ref = gyro - self.bias
+        elif self.gyro_frozen and self.steps:
+            ref = self.gyro
+        else:
+            ref = None
         g_kin, w_kin = self.kinematics(obs, ref)
         g = self.gravity
         if self.steps == 0:  # start from the IMU's gravity if trusted, else the kinematic tilt
@@ -261,19 +292,22 @@ class OrientationEstimator:
                 self.gyro[:] = w_kin
             self.steps = 1
             return self.gravity, self.gyro
-        if trust_imu:
+        if use_gyro:
             gx, gy, gz = gyro.tolist()
             bx, by, bz = self.bias.tolist()
             kx, ky, kz = w_kin.tolist()
+            # rate innovation, clipped (a stance change, a slip: outliers move the bias little)
             rx, ry, rz = gx - kx - bx, gy - ky - by, gz - kz - bz
-            if rx * rx + ry * ry + rz * rz < cfg.bias_gate**2:
-                kb, lim = dt / cfg.bias_tau_s, cfg.max_bias
-                bx = min(lim, max(-lim, bx + kb * rx))
-                by = min(lim, max(-lim, by + kb * ry))
-                bz = min(lim, max(-lim, bz + kb * rz))
-                self.bias[:] = (bx, by, bz)
+            n = math.sqrt(rx * rx + ry * ry + rz * rz)
+            c = 1.0 if n <= cfg.bias_gate else cfg.bias_gate / n
+            kb = c * dt / (cfg.bias_tau_s if trust_imu else cfg.bias_tau_named_s)
+            lim = cfg.max_bias
+            bx = min(lim, max(-lim, bx + kb * rx))
+            by = min(lim, max(-lim, by + kb * ry))
+            bz = min(lim, max(-lim, bz + kb * rz))
+            self.bias[:] = (bx, by, bz)
             self.gyro[:] = (gx - bx, gy - by, gz - bz)
-            k = dt / cfg.tilt_tau_s
+            k = dt / (cfg.tilt_tau_s if trust_imu else cfg.tilt_tau_kin_s)
         else:
             if cfg.rate_tau_s == 0:
                 self.gyro[:] = w_kin
@@ -295,7 +329,6 @@ class OrientationEstimator:
         g[:] = (gx * n, gy * n, gz * n)
         self.steps += 1
         return self.gravity, self.gyro
-
 
     # ---- as a substitution source (rapt.monitor.substitute.ChannelEstimate)
 
