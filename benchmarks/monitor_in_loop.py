@@ -9,7 +9,11 @@ Without ``--checkpoint`` it first trains the monitor it uses (``benchmarks/monit
 every walk is run once per response with the same seed (same fault, onset, severity, commands and
 noise): ``none`` (no monitor), ``stand`` (zero-velocity command after the first alarm) and
 ``substitute`` (sensor-fault accommodation, :mod:`rapt.monitor.substitute`; optionally ``auto``,
-the response by cause). Faulted walk ``i`` of category ``k`` has the seed
+the response by cause). ``substitute_estimate`` and ``auto_estimate`` are ``substitute`` and
+``auto`` with the IMU channels taken from the kinematic orientation estimate
+(:mod:`rapt.monitor.orientation`, substitution by source) instead of the prediction; their rows
+keep the estimate's gravity-direction error against the ground truth on the steps the IMU was
+substituted. Faulted walk ``i`` of category ``k`` has the seed
 ``episode_seed(--seed, k * 1000 + i)``, nominal walk ``i`` ``episode_seed(--nominal-seed, i)``.
 Per walk the JSON keeps the fall step, the first alarm, the first substitution, the escalation,
 the substituted channels and the fault parameters, so a category that is not helped can be read
@@ -53,12 +57,32 @@ def _worker(ckpt: str, responses: tuple[str, ...]):
     for r in responses:
         if r == "none":
             continue
-        kw = {"response": r}
+        kw = {"response": r.removesuffix("_estimate")}
+        if r.endswith("_estimate"):  # substitution by source: the IMU from the kinematics
+            kw["estimate"] = True
         if r == "substitute_joints":  # the IMU left alone: only joint encoders are substituted
             kw = {"response": "substitute",
                   "substitution": SubstitutionConfig(roles=("joint_pos", "joint_vel"))}
-        guards[r] = MonitorInTheLoop(Monitor.from_checkpoint(ckpt), sim, **kw)
+        guards[r] = g = MonitorInTheLoop(Monitor.from_checkpoint(ckpt), sim, **kw)
+        if g.sub is not None and g.sub.estimate is not None:
+            _log_estimate(g, sim)
     return sim, guards
+
+
+def _log_estimate(guard, sim) -> None:
+    """Keep, per step, whether the IMU was trusted and the estimate's gravity error (degrees)."""
+    from rapt.monitor.orientation import gravity_error_deg
+    from rapt.sim._math import projected_gravity
+
+    est, update = guard.sub.estimate, guard.sub.estimate.update
+    guard.estimate_log = []
+
+    def logged(obs, trusted, out):
+        update(obs, trusted, out)
+        true = projected_gravity(sim.data.qpos[3:7])  # the state the reading was taken in
+        guard.estimate_log.append((trusted, float(gravity_error_deg(est.gravity, true))))
+
+    est.update = logged
 
 
 def run_walk(job: tuple) -> dict:
@@ -73,6 +97,8 @@ def run_walk(job: tuple) -> dict:
     for r in responses:
         t0 = time.perf_counter()
         guard = guards.get(r)
+        if hasattr(guard, "estimate_log"):
+            guard.estimate_log.clear()
         rec = sim.run(seed, seconds, fault=fault, on_step=guard)
         out = {"fall_step": int(rec.fall_step), "steps": len(rec.obs),
                "wall_s": round(time.perf_counter() - t0, 2)}  # fmt: skip
@@ -95,6 +121,12 @@ def run_walk(job: tuple) -> dict:
                 out["substituted_steps"] = int(sub.sum())
                 out["escalated"] = guard.sub.escalated
                 out["channels"] = [n for n, e in zip(guard.sub.dim_names, guard.sub.ever) if e]
+                log = getattr(guard, "estimate_log", [])
+                named = [e for trusted, e in log if not trusted]
+                if named:  # the estimate's error while it replaced the IMU
+                    out["orientation_error_named"] = [float(np.median(named)),
+                                                      float(np.percentile(named, 99))]  # fmt: skip
+                    out["orientation_error_named_steps"] = len(named)
                 if sub.any():
                     out["tracking_error_substituted"] = float(err[sub].mean())
                     n = min(len(base_err), len(sub)) if base_err is not None else 0
@@ -114,6 +146,10 @@ def summarise(rows: list[dict], responses: tuple[str, ...]) -> dict:
             entry[f"falls_{resp}"] = sum(r[resp]["fall_step"] >= 0 for r in rs)
             if resp != "none":
                 entry[f"alarms_{resp}"] = sum(r[resp]["alarm_step"] is not None for r in rs)
+        for resp in (x for x in responses if x.endswith("_estimate")):
+            e = [r[resp]["orientation_error_named"] for r in rs if "orientation_error_named" in r[resp]]
+            entry[f"orientation_error_named_median_{resp}"] = float(np.median([x[0] for x in e])) if e else None
+            entry[f"orientation_error_named_p99_{resp}"] = float(np.median([x[1] for x in e])) if e else None
         for resp in (x for x in responses if x.startswith("substitute")):
             s = [r[resp] for r in rs]
             if resp != "substitute":

@@ -35,7 +35,7 @@ import numpy as np
 
 from rapt.channels import ChannelSchema
 from rapt.errors import ConfigError
-from rapt.integrations.accommodation import cause_at_detection
+from rapt.integrations.accommodation import evidence_at_detection
 from rapt.monitor import Monitor
 from rapt.monitor.substitute import ChannelSubstitution, ResponsePolicy, SubstitutionConfig
 from rapt.sim.rollout import HookResponse, Simulator, StepInfo
@@ -176,13 +176,17 @@ class MonitorInTheLoop:
 
     def _decide(self, t: int) -> None:
         self._decide_at = None
-        self.cause = cause_at_detection(np.asarray(self._log_obs), np.asarray(self._log_act),
-                                        self.sub.schema, action_names(), CONTROL_DT,
-                                        self.alarm_step, self.policy)  # fmt: skip
-        mode = self.policy.response(self.cause[0])
+        cause, why, named = evidence_at_detection(np.asarray(self._log_obs),
+                                                  np.asarray(self._log_act), self.sub.schema,
+                                                  action_names(), CONTROL_DT, self.alarm_step,
+                                                  self.policy)  # fmt: skip
+        self.cause = (cause, why)
+        mode = self.policy.response(cause)
         if mode != self.mode:
             self._sub_on = mode == "substitute"
             self.mode = self._start(mode)
+        if mode == "substitute":  # the checks name channels too (the IMU on a tilt jump, ...)
+            self.sub.flag(named)
 
     def _start(self, mode: str) -> str:
         if mode == "hold":
