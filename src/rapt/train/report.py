@@ -14,11 +14,11 @@ from typing import Any
 OVERFIT_GAP_NATS = 1.0
 """Validation NLL this far above the training NLL (nats per dimension per step) is warned about.
 
-Measured (docs/core.md, "Capacity and regularisation on minutes of data"): models that generalise
-end within 0.5 nats, with held-out false alarms near their calibration; the arm's memorising
-model ended 5.7 nats apart. One nat per dimension is a held-out likelihood e times lower on every
-channel at every step: the score scale the gates calibrate on is then set by chance features of a
-few minutes of data, and held-out segments alarm far above the promise."""
+Measured (docs/core.md, "Regularisation on minutes of data"): on 1.8 min of the Husky log the
+models ended 0.54-1.00 nats apart, on the synthetic system (a single 10-s validation episode)
+0.57-1.27; a teleoperated arm's memorising model ended 5.7 apart. One nat per dimension is a
+held-out likelihood e times lower on every channel at every step: the score scale the gates
+calibrate on is then set by chance features of a few minutes of data."""
 
 
 def _minutes(steps: int, dt: float) -> str:
