@@ -209,6 +209,7 @@ class ChannelSubstitution:
             self.from_estimate[idx] = [schema.channels[j].role in cfg.estimate_roles for j in idx]
             self.from_estimate &= self.allowed
             self._est_sd[idx] = np.asarray(sd, np.float32)
+        self._est_idx = np.flatnonzero(self.from_estimate)
         self._src = np.zeros(d, np.float32)
         self._est_in = np.zeros(d, np.float32)
         self._est_out = np.zeros(d, np.float64)
@@ -299,16 +300,23 @@ class ChannelSubstitution:
         act = self.active
         self.t += 1
         src = self._src  # this step's replacement values: the prediction, the estimate
-        np.clip(mean, self.lo, self.hi, out=src)
+        held = act | self._pending
+        any_held = bool(held.any())
+        if any_held:
+            np.clip(mean, self.lo, self.hi, out=src)
         if self.estimate is not None:
             # the estimate reads the joints as substituted, and not its own channels while they
             # are substituted (or about to be)
-            held = act | self._pending
-            np.copyto(self._est_in, raw)
-            np.copyto(self._est_in, src, where=held & ~self.from_estimate)
-            self.estimate.update(self._est_in, not (held & self.from_estimate).any(), self._est_out)
-            np.clip(self._est_out, self.lo, self.hi, out=self._tmp, casting="unsafe")
-            np.copyto(src, self._tmp, where=self.from_estimate)
+            est_in = raw
+            if any_held:
+                est_in = self._est_in
+                np.copyto(est_in, raw)
+                np.copyto(est_in, src, where=held & ~self.from_estimate)
+            trusted = not (any_held and (held & self.from_estimate).any())
+            self.estimate.update(est_in, trusted, self._est_out)
+            if any_held:
+                j = self._est_idx
+                src[j] = np.clip(self._est_out[j], self.lo[j], self.hi[j])
         if act.any():  # release channels whose reading agrees with their source again
             np.subtract(raw, src, out=self._tmp)
             np.abs(self._tmp, out=self._tmp)
