@@ -257,7 +257,11 @@ def _tail_range(obs: np.ndarray, lo: np.ndarray, hi: np.ndarray, declared: np.nd
     An hour of data does not visit the extremes of ten: each end is fitted by peaks over
     threshold with the shape held at 0 or above (no end point estimated from the sample) and put
     at the per-step probability of the range gate's share of the budget, spread over the
-    channels. Never inside the observed [min, max] widened by the margin.
+    channels. Never inside the observed [min, max] widened by the margin, and never more than the
+    observed width beyond the observed extreme: a shape near 1 can put one end a million times
+    farther out than the data went, which leaves the range risk (symmetric about the centre of
+    the bounds) near 1 on every step; whether the capped bound holds is
+    :func:`_range_support`'s question.
     """
     lo, hi = lo.copy(), hi.copy()
     idx = np.flatnonzero(~declared)
@@ -268,10 +272,11 @@ def _tail_range(obs: np.ndarray, lo: np.ndarray, hi: np.ndarray, declared: np.nd
         x = obs[:, i]
         up = fit_tail(x, cfg.tail_quantile, min_xi=0.0)
         down = fit_tail(-x, cfg.tail_quantile, min_xi=0.0)
+        width = max(float(x.max() - x.min()), cfg.range_min_width)
         if up.fallback is None:
-            hi[i] = max(hi[i], up.quantile(p))
+            hi[i] = max(hi[i], min(up.quantile(p), float(x.max()) + width))
         if down.fallback is None:
-            lo[i] = min(lo[i], -down.quantile(p))
+            lo[i] = min(lo[i], max(-down.quantile(p), float(x.min()) - width))
     return lo, hi
 
 
