@@ -230,7 +230,7 @@ def apply_limits(
                               "policy's output units for the action clip) or leave it out")  # fmt: skip
     offsets, transforms = dict(offsets or {}), dict(transforms or {})
     names = sorted(limits.joints) if limits is not None else []
-    filled, unmatched, chans = [], [], []
+    filled, unmatched, chans, matched = [], [], [], 0
     for c in schema.channels:
         interval = None
         if c.has_envelope and not overwrite:
@@ -239,6 +239,7 @@ def apply_limits(
         if c.role in ("joint_pos", "joint_vel", "joint_torque") and limits is not None:
             hit = limits.find(c.joint) if c.joint else _by_name(c.name, names, limits)
             lim = hit[1] if hit else None
+            matched += hit is not None
             if c.role == "joint_pos" and lim is not None and lim.lower is not None:
                 off = float(offsets.get(c.name, offsets.get(c.joint or "", _joint_offset(
                     offsets, hit[0]))))  # fmt: skip
@@ -263,7 +264,7 @@ def apply_limits(
         chans.append(replace(c, lo=float(interval[0]), hi=float(interval[1])))
         filled.append(c.name)
     joint_roles = [c for c in schema.channels if c.role in ("joint_pos", "joint_vel", "joint_torque")]
-    if limits is not None and joint_roles and not any(n in filled for n in (c.name for c in joint_roles)) \
+    if limits is not None and joint_roles and not matched \
             and not all(c.has_envelope for c in joint_roles):  # fmt: skip
         example = next(c for c in joint_roles if not c.has_envelope)
         raise ConfigError(
