@@ -40,7 +40,8 @@ def heldout_cv(ckpt: Checkpoint, held: Episodes, gate_cfg, chunk_s: float = 10.0
 
     chunks = _pieces(held, chunk_s, gate_cfg.warmup_steps + 2)
     rep: dict[str, Any] = {"pieces": len(chunks), "held_out_minutes": held.n_steps * held.dt / 60,
-                           "confidence": confidence}  # fmt: skip
+                           "confidence": confidence,
+                           "target_per_hour": getattr(gate_cfg, "target_per_hour", None)}  # fmt: skip
     if len(chunks) < 2:
         rep["warning"] = (f"{held.n_steps * held.dt:.1f} s of held-out data: too little to "
                           "cross-validate the false-alarm rate; record more nominal data")
@@ -122,7 +123,9 @@ def capacity_line(cap: dict[str, Any]) -> str:
 def train_summary(record: dict[str, Any], cv: dict[str, Any] | None,
                   target_per_hour: float | None) -> list[str]:  # fmt: skip
     """``rapt train``'s result, the held-out false-alarm figure first."""
-    lines = headline(cv, target_per_hour or 0.1) if cv is not None else []
+    if cv is not None:
+        target_per_hour = target_per_hour or cv.get("target_per_hour") or 0.1
+    lines = headline(cv, target_per_hour) if cv is not None else []
     if "capacity" in record:
         lines.append(capacity_line(record["capacity"]))
     if "fit" in record:

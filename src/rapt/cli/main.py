@@ -334,6 +334,10 @@ def info(checkpoint: Path = typer.Argument(..., help="Checkpoint directory.")) -
         h = ck.history[-1]
         console.print(f"training: {ck.train_config.get('updates')} updates, best val NLL "
                       f"{ck.train_config.get('best_val_nll', float('nan')):.4f}, {h['seconds']:.0f} s")
+        from rapt.cli._train_report import train_summary
+
+        for line in train_summary(ck.train_config, ck.train_config.get("heldout_cv"), None):
+            console.print(line, highlight=False)
     if ck.calibration is None:
         console.print("calibration: [yellow]none[/] (run 'rapt calibrate')")
     else:
