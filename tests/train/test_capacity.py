@@ -153,3 +153,49 @@ def test_auto_cannot_resume(tmp_path):
                         str(tmp_path / "ck"), "--resume"], capture_output=True, text=True,
                        timeout=300)  # fmt: skip
     assert r.returncode == 2 and "--resume" in r.stderr and "auto" in r.stderr
+
+
+JACKAL_MAPPING = """\
+rate_hz: 50
+observation:
+- names: gyro_{axis}
+  topic: /imu/data
+  field: angular_velocity
+- names: grav_{axis}
+  topic: /imu/data
+  field: orientation
+  convert: gravity_from_quat_xyzw
+- names: [odom_vx, odom_wz]
+  topic: /jackal_velocity_controller/odom
+  fields: [twist.twist.linear.x, twist.twist.angular.z]
+  kind: command
+"""
+
+
+def test_on_20_s_of_a_real_log_auto_keeps_a_small_model_with_a_smaller_gap_than_cpu(tmp_path):
+    """The Jackal bag's first 40 s, split as rapt train splits it (20 s of training): cpu
+    memorises it, the data-sized model generalises better, and auto keeps the latter."""
+    import os
+    from pathlib import Path
+
+    pytest.importorskip("torch")
+    pytest.importorskip("rosbags")
+    real = Path(os.environ.get("RAPT_REAL_LOGS",
+                               Path(__file__).resolve().parents[2].parent / "shared/data/real_logs"))
+    bag = real / "jackal_test2.bag"
+    if not bag.is_file():
+        pytest.skip(f"real logs not found in {real} (set RAPT_REAL_LOGS)")
+    from rapt.data import split_episodes
+    from rapt.robot_io.train_logs import episodes_from_logs
+    from rapt.train.capacity import train_auto
+
+    mapping = tmp_path / "jackal.yaml"
+    mapping.write_text(JACKAL_MAPPING)
+    eps = episodes_from_logs([bag], str(mapping), 10.0, None, 40.0).episodes
+    d = split_episodes(eps, (0.7, 0.15, 0.15), seed=0)
+    rec = train_auto(d.train, d.val, "reconstruction", progress=False).train_config
+    cpu, kept = rec["capacity"]["candidates"][0], rec["fit"]
+    assert cpu["preset"] == "cpu" and rec["capacity"]["chosen"] != "cpu"
+    assert kept["val_nll"] < cpu["val_nll"]
+    assert kept["gap_nats"] < cpu["val_nll"] - cpu["train_nll"]
+    assert cpu["val_nll"] - cpu["train_nll"] > OVERFIT_GAP_NATS > kept["gap_nats"]
