@@ -94,6 +94,11 @@ class SubstitutionConfig:
     """Roles whose substituted value comes from the attached :class:`ChannelEstimate`, when there
     is one and it provides the channel (the kinematic orientation: the IMU); the other roles, and
     every role without an estimate, come from the prediction."""
+    others_with_estimate: bool = False
+    """While the estimate replaces channels (the IMU), also take the other channels the model
+    gates name. Off by default: a wrong IMU makes the policy move its joints unexpectedly, and
+    replacing those by the open-loop prediction fells the robot (the closed-loop benchmark);
+    frozen channels and readings outside the envelope are still taken."""
     settle_s: float = 0.2
     """Channels the model gates name are taken during this long after a substitution starts;
     later only frozen channels and readings outside the envelope are added: with some inputs
@@ -273,6 +278,10 @@ class ChannelSubstitution:
         if not (verdict.is_anomaly and verdict.triggered):
             return
         idx = [self.dim_names.index(n) for n in verdict.triggered]
+        if self.estimate is not None and not self.config.others_with_estimate:
+            held = self.active | self._pending
+            if held[self.from_estimate].any() or self.from_estimate[idx].any():
+                idx = [j for j in idx if self.from_estimate[j] or self._outside[j]]
         settling = self._started < 0 or self.t - self._started <= self.settle_steps
         self.flag([j for j in idx if self._outside[j]
                    or (settling and self.t - self._released[j] > self.resync_steps)])  # fmt: skip
