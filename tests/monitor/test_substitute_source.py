@@ -110,3 +110,24 @@ def test_estimated_channels_release_in_a_fixed_band_around_the_estimate():
     for _ in range(100):
         sub.begin(off, MEAN, STD)
     assert sub.active[3]
+
+
+def test_joints_the_model_names_with_the_imu_are_left_alone_while_the_estimate_replaces_it():
+    """An alarm naming the gravity and a joint: with the estimate the IMU is substituted and the
+    joint is not (the policy's reaction to a wrong IMU shows on the joints); with
+    others_with_estimate, or without an estimate, the joint is substituted too."""
+    from types import SimpleNamespace
+
+    verdict = SimpleNamespace(is_anomaly=True, triggered=("grav_x", "q_b"))
+    got = {}
+    for name, est, cfg in (("estimate", _Estimate(), {}),
+                           ("estimate, others too", _Estimate(), {"others_with_estimate": True}),
+                           ("prediction", None, {})):  # fmt: skip
+        sub = _sub(est, **cfg)
+        sub.begin(RAW, MEAN, STD)
+        sub.observe(verdict)
+        sub.begin(RAW, MEAN, STD)
+        got[name] = sub.substituted
+    assert got["estimate"] == ("gyro_x", "gyro_y", "gyro_z", "grav_x", "grav_y", "grav_z")
+    assert set(got["estimate, others too"]) == set(got["estimate"]) | {"q_b", "dq_b"}
+    assert got["prediction"] == got["estimate, others too"]
