@@ -80,7 +80,7 @@ def _log_estimate(guard, sim) -> None:
     def logged(obs, trusted, out):
         update(obs, trusted, out)
         true = projected_gravity(sim.data.qpos[3:7])  # the state the reading was taken in
-        guard.estimate_log.append((trusted, float(gravity_error_deg(est.gravity, true))))
+        guard.estimate_log.append((trusted, float(gravity_error_deg(est.gravity_out, true))))
 
     est.update = logged
 

@@ -66,6 +66,12 @@ class OrientationConfig:
     before they enter the bias estimate: a stance change or a slipping foot moves it little, a
     new bias is still learned."""
     frozen_steps: int = 2
+    gravity_agree_deg: float = 2.5
+    """With the IMU named, its gravity reading is passed through when it agrees with the
+    kinematic tilt within this on average (nominal walking: about 0.5 deg) and is not frozen: a
+    gyro fault leaves it right, and it is less noisy than the estimate ..."""
+    gravity_decide_s: float = 0.1
+    """... judged over this long after the IMU is named (the estimate is used meanwhile)."""
     """A gyro reading unchanged (bit for bit) this many steps in a row is frozen."""
     max_bias: float = 1.0
     """The bias estimate is kept within +-this (rad/s)."""
@@ -91,7 +97,8 @@ class OrientationConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"OrientationConfig.{name}={v!r} must be a finite number > 0")
-        for name in ("depth_scale_m", "rate_scale", "gravity_std", "gyro_std", "bias_tau_named_s"):
+        for name in ("depth_scale_m", "rate_scale", "gravity_std", "gyro_std", "bias_tau_named_s",
+                     "gravity_agree_deg", "gravity_decide_s"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"OrientationConfig.{name}={v!r} must be a finite number > 0")
@@ -176,7 +183,11 @@ class OrientationEstimator:
         self._q = np.zeros(len(q_obs))
         self._dq = np.zeros(model.nv)
         self.gravity = np.zeros(3)
-        """(3,) the estimated projected gravity (unit vector, base frame) after the last step."""
+        """(3,) the filter's projected gravity (unit vector, base frame) after the last step."""
+        self._decide_steps = max(1, int(round(self.config.gravity_decide_s / self.dt)))
+        self.gravity_out = np.zeros(3)
+        """(3,) what :meth:`step` returns: :attr:`gravity`, or with the IMU named and its gravity
+        reading consistent (:attr:`gravity_reading_ok`) that reading."""
         self.gyro = np.zeros(3)
         """(3,) the estimated angular rate (rad/s, base frame) after the last step."""
         self.reset()
@@ -201,6 +212,16 @@ class OrientationEstimator:
         self.w_kin = np.zeros(3)
         """(3,) the stance foot's kinematic rate at the last step."""
         self.steps = 0
+        self.gravity_reading_ok = False
+        """With the IMU named: its gravity reading agreed with the kinematic tilt and is not
+        frozen, so it is passed through (a gyro-only fault); else the estimate replaces it."""
+        self.gravity_disagreement_deg = 0.0
+        """Mean angle (degrees) between the gravity reading and the kinematic tilt over the first
+        steps after the IMU was named."""
+        self._named_steps, self._disagree_sum = 0, 0.0
+        self._same_grav = 0
+        self._last_grav = np.full(3, np.nan)
+        self._g_imu = np.array([0.0, 0.0, -1.0])
         self.gyro_frozen = False
         """The gyro reading has not changed for ``frozen_steps``: its rate is not used."""
         self._same = 0
@@ -279,6 +300,7 @@ class OrientationEstimator:
         else:
             ref = None
         g_kin, w_kin = self.kinematics(obs, ref)
+        self._check_gravity_reading(obs, g_kin, trust_imu)
         g = self.gravity
         if self.steps == 0:  # start from the IMU's gravity if trusted, else the kinematic tilt
             g[:] = g_kin
@@ -291,7 +313,8 @@ class OrientationEstimator:
             else:
                 self.gyro[:] = w_kin
             self.steps = 1
-            return self.gravity, self.gyro
+            self.gravity_out[:] = g
+            return self.gravity_out, self.gyro
         if use_gyro:
             gx, gy, gz = gyro.tolist()
             bx, by, bz = self.bias.tolist()
@@ -328,7 +351,41 @@ class OrientationEstimator:
         n = 1.0 / math.sqrt(gx * gx + gy * gy + gz * gz)
         g[:] = (gx * n, gy * n, gz * n)
         self.steps += 1
-        return self.gravity, self.gyro
+        if not trust_imu and self.gravity_reading_ok:  # a gyro-only fault: the reading is right
+            self.gravity_out[:] = self._g_imu
+        else:
+            self.gravity_out[:] = g
+        return self.gravity_out, self.gyro
+
+    def _check_gravity_reading(self, obs: np.ndarray, g_kin: np.ndarray, trust_imu: bool) -> None:
+        """Decide, over the first ``gravity_decide_s`` after the IMU is named, whether its gravity
+        reading agrees with the kinematic tilt (mean angle within ``gravity_agree_deg``); the
+        decision holds until the IMU is trusted again (a stumble later must not flip it), except
+        that a reading that freezes is replaced from then on."""
+        cfg = self.config
+        r = obs[self.grav_idx].astype(np.float64)
+        if np.array_equal(r, self._last_grav):
+            self._same_grav += 1
+        else:
+            self._same_grav = 0
+            self._last_grav[:] = r
+        n = math.sqrt(float(r @ r))
+        if trust_imu:
+            self._named_steps, self._disagree_sum = 0, 0.0
+            self.gravity_reading_ok = False  # (not used while trusted)
+            return
+        self._named_steps += 1
+        if n < 0.5 or self._same_grav >= cfg.frozen_steps:
+            self.gravity_reading_ok = False
+            self._named_steps = self._decide_steps + 1  # decided: replaced
+            return
+        self._g_imu[:] = r / n
+        if self._named_steps <= self._decide_steps:
+            c = min(1.0, max(-1.0, float(self._g_imu @ g_kin)))
+            self._disagree_sum += math.degrees(math.acos(c))
+            self.gravity_disagreement_deg = self._disagree_sum / self._named_steps
+            self.gravity_reading_ok = (self._named_steps == self._decide_steps
+                                       and self.gravity_disagreement_deg <= cfg.gravity_agree_deg)  # fmt: skip
 
     # ---- as a substitution source (rapt.monitor.substitute.ChannelEstimate)
 
