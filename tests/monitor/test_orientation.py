@@ -191,3 +191,34 @@ def test_a_gyro_bias_is_learned_against_the_kinematic_rate():
     _, rate_err, _ = _errors(est, rec)
     np.testing.assert_allclose(est.bias, bias, atol=0.06)
     assert np.median(rate_err[-100:]) < 0.15 < np.linalg.norm(bias)
+
+
+def test_a_named_imu_keeps_a_consistent_gravity_reading_and_loses_a_rotated_or_frozen_one():
+    """The biped standing level on its left foot (gravity straight down in the base frame): with
+    the IMU named, a gravity reading that agrees with the kinematic tilt is passed through after
+    the 0.1-s judgement (a gyro fault leaves it right); one rotated 10 deg, or frozen, is
+    replaced by the kinematic tilt."""
+    from rapt.monitor.orientation import gravity_error_deg
+
+    rng = np.random.default_rng(1)
+    level = np.zeros(30)
+    level[3:6] = (0.0, 0.0, -1.0)
+    level[6 + 6 : 6 + 12] = (-0.6, 0.0, 0.0, 1.2, -0.6, 0.0)  # right leg folded: left stance
+    tilted = np.array([np.sin(np.radians(10.0)), 0.0, -np.cos(np.radians(10.0))])
+    got = {}
+    for case in ("agrees", "rotated", "frozen"):
+        est = _estimator()
+        for t in range(20):
+            o = level.copy()
+            o[0:3] = rng.normal(0, 0.02, 3)  # a live gyro
+            o[3:6] += rng.normal(0, 0.003, 3) if case != "frozen" else 0.0
+            if case == "rotated":
+                o[3:6] = tilted + rng.normal(0, 0.003, 3)
+            g, _ = est.step(o, trust_imu=t < 5)
+        got[case] = (g.copy(), o[3:6] / np.linalg.norm(o[3:6]), est.gravity_reading_ok)
+    g, reading, ok = got["agrees"]
+    assert ok and np.allclose(g, reading)
+    for case in ("rotated", "frozen"):
+        g, reading, ok = got[case]
+        assert not ok and gravity_error_deg(g, np.array([0.0, 0.0, -1.0])) < 0.5
+    assert gravity_error_deg(got["rotated"][1], np.array([0.0, 0.0, -1.0])) > 9.0
