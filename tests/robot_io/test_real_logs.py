@@ -44,27 +44,7 @@ if not JACKAL.is_file():
 
 # the Jackal's IMU (gyro, gravity from the orientation quaternion) and its wheel odometry; a
 # declared tilt limit and speed limits are the range gate's envelope for those channels
-JACKAL_MAPPING = """\
-rate_hz: 50
-observation:
-- names: gyro_{axis}
-  topic: /imu/data
-  field: angular_velocity
-  group: imu
-  unit: rad/s
-- names: grav_{axis}
-  topic: /imu/data
-  field: orientation
-  convert: gravity_from_quat_xyzw
-  group: imu
-  envelope: [[-0.5, 0.5], [-0.5, 0.5], [-1.05, -0.85]]
-- names: [odom_vx, odom_wz]
-  topic: /jackal_velocity_controller/odom
-  fields: [twist.twist.linear.x, twist.twist.angular.z]
-  kind: command
-  group: base
-  envelope: [[-2.0, 2.0], [-4.0, 4.0]]
-"""
+JACKAL_MAPPING = (Path(__file__).resolve().parents[2] / "examples/mappings/jackal.yaml").read_text()
 TRAIN_END_S = 40.0
 FAULT_ONSET_S = 50.0
 
