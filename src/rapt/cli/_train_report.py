@@ -106,7 +106,8 @@ def headline(cv: dict[str, Any], target_per_hour: float) -> list[str]:
 
 def fit_line(fit: dict[str, Any]) -> str:
     line = (f"fit: training NLL {fit['train_nll']:.2f}, validation NLL {fit['val_nll']:.2f} "
-            f"(gap {fit['gap_nats']:.2f} nats/dim/step; warned above {fit['gap_threshold_nats']:g})")
+            f"(gap {fit['gap_nats']:.2f} nats per dimension per step; the warning is above "
+            f"{fit['gap_threshold_nats']:g})")
     if "warning" in fit:
         return f"{line}\n[bold yellow]warning:[/] {fit['warning']}"
     return line
