@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from rapt._text import duration
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
 
@@ -86,7 +87,7 @@ def headline(cv: dict[str, Any], target_per_hour: float) -> list[str]:
         return [f"[bold yellow]warning:[/] {cv['warning']}"]
     gates = ", ".join(f"{g} {n}" for g, n in sorted(cv["events_by_gate"].items()))
     lines = [
-        f"[bold]false alarms per hour, cross-validated on {cv['held_out_minutes']:.1f} min of "
+        f"[bold]false alarms per hour, cross-validated on {duration(60 * cv['held_out_minutes'])} of "
         f"held-out segments: {cv['per_hour']:.1f}/h[/] ({cv['events']} alarm event(s) in "
         f"{cv['pieces']} pieces; {cv['confidence']:.0%} upper bound {cv['per_hour_upper']:.1f}/h; "
         f"target {target_per_hour:g}/h); anomalous held-out steps {cv['anomalous_step_share']:.1%}"
@@ -95,8 +96,9 @@ def headline(cv: dict[str, Any], target_per_hour: float) -> list[str]:
     if cv["anomalous_step_share"] > MOST_STEPS:
         lines.append(
             f"[bold red]warning: this monitor flags {cv['anomalous_step_share']:.0%} of held-out "
-            "nominal steps[/]: do not deploy it; see the fit line below, train on more nominal "
-            "data or use --preset auto"
+            "nominal steps[/]: do not deploy it; see the fit line below, and train on more "
+            "nominal data or a smaller model (--preset micro, tiny or small; the default, auto, "
+            "picks one by validation)"
         )
     elif cv["per_hour_upper"] > 0 and cv["per_hour"] > 10 * target_per_hour:
         lines.append(f"[yellow]warning:[/] held-out false alarms {cv['per_hour']:.1f}/h are more "

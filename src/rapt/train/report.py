@@ -63,8 +63,9 @@ def fit_report(train_nll: float, val_nll: float, train_steps: int, dt: float,
             f"validation NLL {val_nll:.2f} vs training {train_nll:.2f} (gap {gap:.1f} nats per "
             f"dimension per step, above {OVERFIT_GAP_NATS:g}): the model memorised its "
             f"{_minutes(train_steps, dt)} of training data ({parameters:,} parameters for "
-            f"{values:,} training values) and will flag new nominal data; use --preset auto (sized "
-            "to the data), a smaller preset, or record more nominal data"
+            f"{values:,} training values) and will flag new nominal data; record more nominal "
+            "data, or train a smaller model (--preset micro, tiny or small; the default, auto, "
+            "picks one by validation)"
         )
         if worst:
             rep["warning"] += "; largest gaps: " + ", ".join(
