@@ -11,7 +11,8 @@ on the IMU; ``sensor_bias`` on the gyro). Each walk is recorded once without a m
 estimate is replayed on its observations:
 
 * ``trusted``: the estimate as it runs before any alarm (it reads the IMU);
-* ``named``: told from the onset that the IMU is faulty (what substitution feeds the policy);
+* ``named``: told from the onset that the IMU is faulty, the filter's gravity; ``named_out``:
+  what substitution feeds the policy then (the gravity reading where it was judged consistent);
 * ``kinematic``: the joints alone (the gyro ignored throughout; a frozen gyro is treated so);
 * ``reading``: the IMU's own (faulted) reading, and ``upright``: assuming a level pelvis.
 
@@ -41,18 +42,22 @@ def _truth(rec):
     return np.array([projected_gravity(x) for x in q]), rec.base_state[:, 10:13].astype(np.float64)
 
 
-def replay(est, obs: np.ndarray, named_from: int | None, kinematic: bool = False):
-    """(T, 3) gravity, (T, 3) rate of the estimate replayed on ``obs``; CPU and wall s per step."""
+def replay(est, obs: np.ndarray, named_from: int | None, kinematic: bool = False,
+           output: bool = False):  # fmt: skip
+    """(T, 3) gravity, (T, 3) rate of the estimate replayed on ``obs``; CPU and wall s per step.
+    The gravity is the filter's own (``est.gravity``), or with ``output`` what ``step`` returns
+    (with the IMU named, the gravity reading itself when it was judged consistent)."""
     est.reset()
     g, w = np.zeros((len(obs), 3)), np.zeros((len(obs), 3))
-    if kinematic:  # a constant gyro reads as frozen: the rate is the kinematic one
+    if kinematic:  # a constant IMU reads as frozen: the kinematics alone
         obs = obs.copy()
         obs[:, est.gyro_idx] = 0.0
+        obs[:, est.grav_idx] = (0.0, 0.0, -1.0)
     c0, w0 = time.process_time(), time.perf_counter()
     for t, o in enumerate(obs):
         trusted = (named_from is None or t < named_from) and not kinematic
         gg, ww = est.step(o, trusted)
-        g[t], w[t] = gg, ww
+        g[t], w[t] = gg if output else est.gravity, ww
     n = max(1, len(obs))
     return g, w, (time.process_time() - c0) / n, (time.perf_counter() - w0) / n
 
@@ -87,7 +92,7 @@ def main() -> None:
     for f in IMU_TARGETS:
         k = SENSOR_FAULTS.index(f)
         cases += [(f, episode_seed(a.seed, k * 1000 + i)) for i in range(a.per_fault)]
-    modes = ("trusted", "named", "kinematic", "reading", "upright")
+    modes = ("trusted", "named", "named_out", "kinematic", "reading", "upright")
     acc: dict = {}
     cost = {"cpu_us": [], "wall_us": []}
     walks = []
@@ -104,6 +109,7 @@ def main() -> None:
         out = {}
         out["trusted"] = replay(est, rec.obs, None)
         out["named"] = replay(est, rec.obs, onset if fault != "none" else 0)
+        out["named_out"] = replay(est, rec.obs, onset if fault != "none" else 0, output=True)
         out["kinematic"] = replay(est, rec.obs, None, kinematic=True)
         cost["cpu_us"].append(out["trusted"][2] * 1e6)
         cost["wall_us"].append(out["trusted"][3] * 1e6)

@@ -61,6 +61,12 @@ class OrientationConfig:
     """Time constant of the gyro-bias estimate (gyro minus kinematic rate, low-passed)."""
     bias_tau_named_s: float = 0.5
     """The same once the IMU is named faulty (a bias that appeared is learned quickly)."""
+    bias_tau_gyro_fault_s: float = 0.2
+    """... and faster still when the named IMU's gravity reading was judged right (the fault is
+    the gyro's: a bias or a drift); a rotated IMU's gyro has no offset to learn, and learning it
+    this fast only adds noise."""
+    bias_gate_gyro_fault: float = 0.6
+    """The innovation clip (rad/s) in that case."""
     bias_gate: float = 0.3
     """Rate innovations (gyro minus kinematic rate minus bias) are clipped to this norm (rad/s)
     before they enter the bias estimate: a stance change or a slipping foot moves it little, a
@@ -98,6 +104,7 @@ class OrientationConfig:
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"OrientationConfig.{name}={v!r} must be a finite number > 0")
         for name in ("depth_scale_m", "rate_scale", "gravity_std", "gyro_std", "bias_tau_named_s",
+                     "bias_tau_gyro_fault_s", "bias_gate_gyro_fault",
                      "gravity_agree_deg", "gravity_decide_s"):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -322,8 +329,14 @@ class OrientationEstimator:
             # rate innovation, clipped (a stance change, a slip: outliers move the bias little)
             rx, ry, rz = gx - kx - bx, gy - ky - by, gz - kz - bz
             n = math.sqrt(rx * rx + ry * ry + rz * rz)
-            c = 1.0 if n <= cfg.bias_gate else cfg.bias_gate / n
-            kb = c * dt / (cfg.bias_tau_s if trust_imu else cfg.bias_tau_named_s)
+            if trust_imu:
+                gate, tau = cfg.bias_gate, cfg.bias_tau_s
+            elif self.gravity_reading_ok:  # the gravity reading is right: a gyro fault
+                gate, tau = cfg.bias_gate_gyro_fault, cfg.bias_tau_gyro_fault_s
+            else:
+                gate, tau = cfg.bias_gate, cfg.bias_tau_named_s
+            c = 1.0 if n <= gate else gate / n
+            kb = c * dt / tau
             lim = cfg.max_bias
             bx = min(lim, max(-lim, bx + kb * rx))
             by = min(lim, max(-lim, by + kb * ry))
