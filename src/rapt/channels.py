@@ -255,22 +255,34 @@ class ChannelSchema:
         A YAML/JSON role map without a ``channels`` list is not a schema; build it with
         :meth:`from_role_map` instead.
         """
-        p = Path(path)
+        data = read_mapping_file(path, "channel schema")
+        return ChannelSchema.from_dict(data, where=str(path))
+
+
+def read_mapping_file(path: str | Path, what: str) -> dict[str, Any]:
+    """A JSON file, or YAML when its name ends in .yaml/.yml, holding a mapping; errors name the
+    file, what it should be (``what``: "channel schema", "role map", ...) and the fix."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read the {what} ({exc})") from exc
+    if p.suffix in (".yaml", ".yml"):
+        from rapt._deps import require
+
+        yaml = require("yaml", extra="robot", purpose=f"YAML {what} files")
         try:
-            text = p.read_text()
-        except OSError as exc:
-            raise ConfigError(f"{p}: cannot read the channel schema ({exc})") from exc
-        if p.suffix in (".yaml", ".yml"):
-            from rapt._deps import require
-
-            yaml = require("yaml", extra="robot", purpose="YAML channel schemas")
             data = yaml.safe_load(text)
-        else:
-            try:
-                data = json.loads(text)
-            except json.JSONDecodeError as exc:
-                raise ConfigError(f"{p}: not valid JSON ({exc})") from exc
-        return ChannelSchema.from_dict(data, where=str(p))
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{p}: not valid YAML ({exc})") from exc
+    else:
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"{p}: not valid JSON ({exc}); or name it .yaml") from exc
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{p}: the {what} must be a mapping {{name: ...}}; got {type(data).__name__}")
+    return dict(data)
 
 
-__all__ = ["ROLES", "ChannelSchema", "ChannelSpec", "Role"]
+__all__ = ["ROLES", "ChannelSchema", "ChannelSpec", "Role", "read_mapping_file"]

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from rapt.channels import ChannelSchema
+from rapt.channels import ChannelSchema, read_mapping_file
 from rapt.errors import ConfigError
 
 TYPICAL_GYRO_RANGE = math.radians(2000.0)
@@ -308,7 +308,7 @@ def load_schema_options(
         schema = ChannelSchema.load(schema_file)
         schema.check_names(dim_names, where=f"episodes (for {schema_file})")
     elif roles_file is not None:
-        data = _read_mapping_file(roles_file, "role map")
+        data = read_mapping_file(roles_file, "role map")
         schema = ChannelSchema.from_role_map(dim_names, data, source=str(roles_file))
     if urdf is None and gyro_range is None and action_clip is None:
         if joint_offsets is not None:
@@ -322,7 +322,7 @@ def load_schema_options(
         )
     offsets = joint_offsets
     if isinstance(joint_offsets, str | os.PathLike):
-        offsets = _read_mapping_file(joint_offsets, "joint offsets")
+        offsets = read_mapping_file(joint_offsets, "joint offsets")
         bad = {k: v for k, v in offsets.items() if not isinstance(v, int | float)}
         if bad:
             raise ConfigError(f"{joint_offsets}: joint offsets must be numbers; got {bad}")
@@ -360,32 +360,6 @@ def _by_name(channel: str, names: list[str], limits: RobotLimits) -> tuple[str, 
             if (channel == key or channel.endswith("_" + key)) and (best is None or len(key) > best[0]):
                 best = (len(key), n)
     return (best[1], limits.joints[best[1]]) if best else None
-
-
-def _read_mapping_file(path: str | os.PathLike, what: str) -> dict:
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read the {what} ({exc})") from exc
-    if p.suffix in (".yaml", ".yml"):
-        from rapt._deps import require
-
-        yaml = require("yaml", extra="robot", purpose=f"YAML {what} files")
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{p}: not valid YAML ({exc})") from exc
-    else:
-        import json
-
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"{p}: not valid JSON ({exc}); or name it .yaml") from exc
-    if not isinstance(data, dict):
-        raise ConfigError(f"{p}: the {what} must be a mapping {{name: ...}}; got {type(data).__name__}")
-    return data
 
 
 __all__ = [
