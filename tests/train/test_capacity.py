@@ -31,7 +31,7 @@ def test_auto_picks_a_smaller_model_for_little_data_than_for_lots():
 def test_the_fit_report_warns_with_the_numbers_only_above_the_threshold():
     bad = fit_report(-0.71, 4.97, 4200, 0.02, 159_000, 4200 * 20)
     assert bad["gap_nats"] == pytest.approx(5.68)
-    for text in ("4.97", "-0.71", "gap 5.7", "1.4 min", "--preset auto"):
+    for text in ("4.97", "-0.71", "gap 5.7", "1.4 min", "smaller model (--preset micro"):
         assert text in bad["warning"]
     ok = fit_report(-0.5, -0.5 + 0.9 * OVERFIT_GAP_NATS, 4200, 0.02, 13_000, 84_000)
     assert "warning" not in ok
