@@ -290,10 +290,26 @@ def test_an_alarm_event_reports_its_start_duration_and_peak_risk():
     assert ev[0].start_s == pytest.approx(100.2) and ev[0].duration_s == pytest.approx(3.4)
     assert ev[0].peak_risk == pytest.approx(20.0) and ev[0].peak_s == pytest.approx(102.18)
     assert ev[1].duration_s == pytest.approx(0.1) and ev[1].gate == "range"  # open at the end
+
     g = gate_breakdown([seg], ev)
     assert g["local"]["anomalous_steps"] == 170 and g["range"]["anomalous_steps"] == 5
     assert g["local"]["share_of_anomalous_steps"] == pytest.approx(170 / 175)
     assert g["range"]["events"] == 1 and g["global"]["anomalous_steps"] == 0
+
+
+def test_an_event_over_unscorable_input_is_strict_json():
+    """A NaN or stale step (risk inf) inside an event gives peak_risk null, never Infinity."""
+    import json
+
+    from rapt.cli.robot import event_line
+    from rapt.robot_io.score import alarm_events
+
+    seg = [_v(r, "local") for r in [0.3] * 5 + [2.0, np.inf, 3.0] + [0.3] * 5]
+    (ev,) = alarm_events([seg], [0.02 * np.arange(len(seg))], 0.02)
+    d = ev.to_dict()
+    assert d["peak_risk"] is None and d["unscorable_input"]
+    json.dumps(d, allow_nan=False)  # raises on Infinity
+    assert "unscorable input" in event_line(d)
 
 
 @pytest.fixture(scope="module")

@@ -150,9 +150,11 @@ def event_line(e: dict, clock_ns: int | None = None) -> str:
     """One alarm event: where it starts, how long it lasts, its peak risk and what fired."""
     when = f" (log clock {clock_ns / 1e9:.3f})" if clock_ns is not None else ""
     fired = f" {', '.join(e['triggered'][:5])}" if e["triggered"] else ""
+    peak = ("unscorable input" if e["peak_risk"] is None
+            else f"peak risk {e['peak_risk']:.2f}")  # fmt: skip
     return (
-        f"alarm at {e['start_s']:.2f} s{when} for {duration(e['duration_s'])}: peak risk "
-        f"{e['peak_risk']:.2f} at {e['peak_s']:.2f} s ({e['gate']}){fired}"
+        f"alarm at {e['start_s']:.2f} s{when} for {duration(e['duration_s'])}: {peak} "
+        f"at {e['peak_s']:.2f} s ({e['gate']}){fired}"
     )
 
 

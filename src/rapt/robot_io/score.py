@@ -25,7 +25,8 @@ class AlarmEvent:
     end_s: float
     """Seconds from the log start of the step after its last anomalous one."""
     peak_risk: float
-    """The highest risk over the event (not the risk at its onset)."""
+    """The highest risk over the event (not the risk at its onset); inf when a step of it could
+    not be scored (NaN or stale input), written as null in JSON."""
     peak_s: float
     gate: str | None
     """The gate that decided the peak step."""
@@ -43,7 +44,8 @@ class AlarmEvent:
             "end_s": self.end_s,
             "duration_s": self.duration_s,
             "steps": self.steps,
-            "peak_risk": self.peak_risk,
+            "peak_risk": self.peak_risk if np.isfinite(self.peak_risk) else None,
+            "unscorable_input": not bool(np.isfinite(self.peak_risk)),
             "peak_s": self.peak_s,
             "gate": self.gate,
             "triggered": list(self.triggered),
