@@ -10,8 +10,9 @@ calibration, for each gate configuration:
 * ``tail+cusum``: per-hour tail models and the CUSUM evidence gate (the default);
 
 each with the range gate on the declared channel envelope (joint limits, command ranges) or on
-observed ranges. Protocol B deploys the same monitor on the shifted domain
-(:func:`rapt.sim.randomize.shifted_domain`) after 3 and 10 minutes of deployment adaptation.
+observed ranges. Protocol B deploys the same monitor on two other robots after 3 and 10 minutes of
+deployment adaptation: the shifted domain (:func:`rapt.sim.randomize.shifted_domain`) and the mjlab
+G1 model (``robot_model="mjlab"``, the model-to-model gap).
 
 Every set has its own base seed; the ``dev`` sets are the ones design decisions were made on,
 the ``test`` sets are scored once at the end. ``results.json`` and ``results.md`` are written to
@@ -58,23 +59,41 @@ class StudyConfig:
     target_per_hour: float = 0.1
     workers: int = 2
     protocol_b: bool = True
-    """Also deploy on the shifted domain (velocity task)."""
+    """Also deploy on the Protocol B domains (velocity task)."""
+    protocol_b_domains: tuple[str, ...] = ("shifted", "mjlab")
+    """Deployment domains of Protocol B (see :data:`DOMAINS`)."""
+
+
+DOMAINS: dict[str, dict[str, Any]] = {
+    "shifted": {"shifted": True},
+    "mjlab": {"robot_model": "mjlab"},
+}
+"""Protocol B deployment domains: extra collect() settings of each."""
+DOMAIN_SEED_OFFSET = {"shifted": 11, "mjlab": 21}
+SPLIT_OFFSET = {"dev": 0, "test": 8_000, "test2": 8_100, "test3": 8_200}
+"""Seed offsets of the splits. ``test``, ``test2`` and ``test3`` are held-out sets, each scored once
+after the change it was made for (see docs/bench.md)."""
 
 
 def plans(cfg: StudyConfig, split: str) -> dict[str, dict[str, Any]]:
     """The sets of ``split``: name -> collect() keyword arguments. ``dev``: the design sets;
-    ``test``: the held-out sets; ``test2``: a second held-out set with fresh seeds, for a change
-    made after the first held-out run."""
-    base = TASK_SEEDS[cfg.task] + {"dev": 0, "test": 8_000, "test2": 8_100}[split]
+    ``test``, ``test2``, ``test3``: held-out sets with fresh seeds, one for each change measured
+    after the previous held-out run."""
+    if split not in SPLIT_OFFSET:
+        from rapt.errors import ConfigError
+
+        raise ConfigError(f"split {split!r}; choose one of {', '.join(SPLIT_OFFSET)}")
+    base = TASK_SEEDS[cfg.task] + SPLIT_OFFSET[split]
     common = {"task": cfg.task, "policy": cfg.policy, "seconds": cfg.seconds}
-    out = {
-        "shifted_deploy": dict(episodes=cfg.shifted_deploy, faults="none", seed=base + 11,
-                               shifted=True),
-        "shifted_nominal": dict(episodes=cfg.shifted_nominal if split != "dev" else 60,
-                                faults="none", seed=base + 12, shifted=True),
-        "shifted_faulted": dict(episodes=cfg.shifted_faulted if split != "dev" else 75,
-                                faults="all", seed=base + 13, shifted=True),
-    }  # fmt: skip
+    out: dict[str, dict[str, Any]] = {}
+    for domain in cfg.protocol_b_domains if cfg.protocol_b else ():
+        extra, off = DOMAINS[domain], DOMAIN_SEED_OFFSET[domain]
+        out[f"{domain}_deploy"] = dict(episodes=cfg.shifted_deploy, faults="none", seed=base + off,
+                                       **extra)
+        out[f"{domain}_nominal"] = dict(episodes=cfg.shifted_nominal if split != "dev" else 60,
+                                        faults="none", seed=base + off + 1, **extra)
+        out[f"{domain}_faulted"] = dict(episodes=cfg.shifted_faulted if split != "dev" else 75,
+                                        faults="all", seed=base + off + 2, **extra)
     if split == "dev":
         out.update(
             train=dict(episodes=cfg.train, faults="none", seed=base + 1),
@@ -93,7 +112,8 @@ def plans(cfg: StudyConfig, split: str) -> dict[str, dict[str, Any]]:
 def load_set(name: str, plan: dict[str, Any], cache: Path, workers: int, log=print) -> Episodes:
     """A set from ``cache``, collected first when missing."""
     shifted = plan.get("shifted", False)
-    fname = (f"{plan['task']}_{plan['policy']}_{'shifted' if shifted else 'sim'}_{name}_"
+    domain = "shifted" if shifted else plan.get("robot_model", "sim").replace("holosoma", "sim")
+    fname = (f"{plan['task']}_{plan['policy']}_{domain}_{name}_"
              f"s{plan['seed']}_{plan['episodes']}x{plan['seconds']:g}s.npz")  # fmt: skip
     path = cache / fname
     if path.exists():
@@ -148,17 +168,18 @@ def _calibration_summary(rep: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def protocol_b(ckpt, sets: dict[str, Episodes], traces_of, minutes: tuple[float, ...] = (3.0, 10.0)):
-    """The default variant deployed on the shifted domain: with the simulation calibration, and
-    after adapting it on the first ``minutes`` of deployment runs."""
+def protocol_b(ckpt, sets: dict[str, Episodes], traces_of, minutes: tuple[float, ...] = (3.0, 10.0),
+               domain: str = "shifted"):  # fmt: skip
+    """The default variant deployed on ``domain``: with the simulation calibration, and after
+    adapting it on the first ``minutes`` of deployment runs. Row keys: ``nominal``, ``faulted``."""
     from rapt.evaluate.report import deployment_metrics
     from rapt.monitor.calibrate import adapt_checkpoint
 
-    shifted = {k: (sets[k], traces_of(k)) for k in ("shifted_nominal", "shifted_faulted")}
+    shifted = {k: (sets[f"{domain}_{k}"], traces_of(f"{domain}_{k}")) for k in ("nominal", "faulted")}
     base = ckpt.require_calibration()
     rows = {"no adaptation": {k: deployment_metrics(base.stream(tr), e, base)
                               for k, (e, tr) in shifted.items()}}  # fmt: skip
-    deploy = sets["shifted_deploy"]
+    deploy = sets[f"{domain}_deploy"]
     per_run = deploy.obs[0].shape[0] * deploy.dt / 60.0
     for m in minutes:
         n = max(1, int(round(m / per_run)))
@@ -179,9 +200,7 @@ def run_study(out: Path, cfg: StudyConfig, split: str = "dev", log=print) -> dic
     cache = out / "data"
     t0 = time.time()
     dev = plans(cfg, "dev")
-    wanted = {k: p for k, p in plans(cfg, split).items()
-              if cfg.protocol_b or not k.startswith("shifted")}  # fmt: skip
-    sets = {k: load_set(k, p, cache, cfg.workers, log) for k, p in wanted.items()}
+    sets = {k: load_set(k, p, cache, cfg.workers, log) for k, p in plans(cfg, split).items()}
     calib = load_set("calib", dev["calib"], cache, cfg.workers, log)
     ck_dir = out / f"checkpoint_{cfg.preset}"
     if ck_dir.exists():
@@ -208,12 +227,19 @@ def run_study(out: Path, cfg: StudyConfig, split: str = "dev", log=print) -> dic
         ckpt_default, _ = calibrate_checkpoint(
             ckpt, calib, replace(gc, target_per_hour=cfg.target_per_hour), declared_envelope=declared
         )
-        log("protocol B")
-        result["protocol_b"] = protocol_b(ckpt_default, sets, traces_of)
+        result["protocol_b"] = {}
+        for domain in cfg.protocol_b_domains:
+            log(f"protocol B: {domain}")
+            result["protocol_b"][domain] = protocol_b(ckpt_default, sets, traces_of, domain=domain)
+            _write(out, split, result)
     result["seconds"] = time.time() - t0
+    _write(out, split, result)
+    return result
+
+
+def _write(out: Path, split: str, result: dict[str, Any]) -> None:
     (out / f"results_{split}.json").write_text(json.dumps(result, indent=2, default=_jsonable))
     (out / f"results_{split}.md").write_text(render(result))
-    return result
 
 
 def _train(train: Episodes, cfg: StudyConfig):
@@ -259,16 +285,17 @@ def render(result: dict[str, Any]) -> str:
               "| fault | episodes | caught |", "|---|---:|---:|"]  # fmt: skip
     for k, r in result["variants"][DEFAULT_VARIANT]["faulted"]["per_fault_caught"].items():
         lines.append(f"| {k} | {r['episodes']} | {r['caught']:.2f} |")
-    if "protocol_b" not in result:
-        return "\n".join(lines) + "\n"
-    lines += ["", "### Protocol B: the shifted domain", "",
-              "| calibration | nominal h | false alarms | per h (95 % bound) | caught, all faulted "
-              "| caught, survived |", "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
-    for name, row in result["protocol_b"].items():
-        n, f = row["shifted_nominal"], row["shifted_faulted"]
-        lines.append(f"| {name} | {n['nominal_hours']:.1f} | {n['false_alarm_events']} | "
-                     f"{_f(n['false_alarms_per_hour'])} ({_f(n['false_alarms_per_hour_upper'])}) | "
-                     f"{_f(f['caught_after_onset'], 3)} | {_f(f['caught_survived'], 3)} |")  # fmt: skip
+    for domain, rows in result.get("protocol_b", {}).items():
+        if "nominal" not in next(iter(rows.values()), {}):  # results of earlier versions
+            continue
+        lines += ["", f"### Protocol B: {domain}", "",
+                  "| calibration | nominal h | false alarms | per h (95 % bound) | caught, all faulted "
+                  "| caught, survived |", "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+        for name, row in rows.items():
+            n, f = row["nominal"], row["faulted"]
+            lines.append(f"| {name} | {n['nominal_hours']:.1f} | {n['false_alarm_events']} | "
+                         f"{_f(n['false_alarms_per_hour'])} ({_f(n['false_alarms_per_hour_upper'])}) | "
+                         f"{_f(f['caught_after_onset'], 3)} | {_f(f['caught_survived'], 3)} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

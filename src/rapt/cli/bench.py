@@ -140,8 +140,8 @@ def false_alarms(
                              help="Output directory (data cached in OUT/data)."),
     task: str = typer.Option("velocity", help="G1 task: velocity or dance."),
     split: str = typer.Option("dev", help="dev: the sets design decisions are made on; test: the "
-                              "held-out sets (10 h of nominal walking), scored once at the end; test2: a second held-out set "
-                              "with fresh seeds."),
+                              "held-out sets (10 h of nominal walking), scored once at the end; test2, test3: further held-out "
+                              "sets with fresh seeds, one for each later change."),
     preset: str = typer.Option("cpu", help="RAPT network size."),
     target_per_hour: float = typer.Option(0.1, help="False alarms per hour to calibrate for."),
     workers: int = typer.Option(2, help="Simulation worker processes."),
@@ -151,16 +151,12 @@ def false_alarms(
     train: int = typer.Option(160, help="Nominal training episodes of 20 s."),
     max_updates: int = typer.Option(2000, help="RAPT optimiser updates."),
     protocol_b: bool = typer.Option(True, "--protocol-b/--no-protocol-b",
-                                    help="Also deploy on the shifted domain."),
+                                    help="Also deploy on the Protocol B domains (shifted, mjlab)."),
 ) -> None:
     """False alarms per hour on long nominal runs and the faults caught, per gate configuration,
     in simulation and on the shifted domain (Protocol B) after deployment adaptation."""
     from rapt.bench.false_alarms import StudyConfig, run_study
 
-    if split not in ("dev", "test", "test2"):
-        from rapt.errors import ConfigError
-
-        raise ConfigError(f"--split {split!r}; choose dev, test or test2")
     cfg = StudyConfig(task=task, preset=preset, target_per_hour=target_per_hour, workers=workers,
                       test_nominal=test_nominal, test_faulted=test_faulted, calib=calib, train=train,
                       max_updates=max_updates,
