@@ -152,21 +152,22 @@ def _numpy_floor(net):
 
 def _fused_floor(fused):
     """The same products with the fused kernel's own loops (numba) over its packed weights: the
-    matrices (out, in) in reading order in one aligned buffer, nothing but the products."""
+    matrices (out, in) in reading order in one aligned buffer, nothing but the products (and a
+    zero bias: the kernel has one loop for both)."""
     from numba import njit
 
-    from rapt.monitor.fused import _matvec
+    from rapt.monitor.fused.kernels import linear
 
     @njit(nogil=True)  # a closure: compiled per run (about a second), not cached
-    def chain(ws, x, y):
+    def chain(ws, x, b, y):
         for w in ws:
-            _matvec(w, x[: w.shape[1]], y[: w.shape[0]])
+            linear(w, x[: w.shape[1]], b[: w.shape[0]], y[: w.shape[0]])
 
     ws = tuple(fused.matrices)
     width = max(max(w.shape) for w in ws)
-    x, y = np.ones(width, np.float32), np.empty(width, np.float32)
-    chain(ws, x, y)
-    return lambda t: chain(ws, x, y)
+    x, b, y = np.ones(width, np.float32), np.zeros(width, np.float32), np.empty(width, np.float32)
+    chain(ws, x, b, y)
+    return lambda t: chain(ws, x, b, y)
 
 
 def _read_bound(fused):

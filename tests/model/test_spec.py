@@ -73,7 +73,10 @@ def _string_constants(path: Path) -> set[str]:
     return {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
 
 
-@pytest.mark.parametrize("module", ["model/network.py", "monitor/runtime.py", "monitor/fused.py",
+FUSED = sorted(str(p.relative_to(SRC)) for p in (SRC / "monitor" / "fused").glob("*.py"))
+
+
+@pytest.mark.parametrize("module", ["model/network.py", "monitor/runtime.py", *FUSED,
                                     "monitor/torch_batch.py", "export/onnx_graph.py"])  # fmt: skip
 def test_no_backend_spells_a_state_dict_key(module):
     """State-dict key names live in the spec's table only: no backend writes one as a string."""

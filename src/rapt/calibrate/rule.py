@@ -5,9 +5,10 @@ Every runtime evaluates the same rule on its own arrays:
 * the numpy :class:`rapt.monitor.BatchMonitor` and the offline
   :meth:`rapt.calibrate.gates.Calibration.episode_risk` call :func:`decide` with numpy arrays;
 * :class:`rapt.monitor.torch_batch.TorchBatchMonitor` calls it with torch tensors;
-* the fused numba kernel (:func:`rapt.monitor.fused.fused_step`) is a scalar transcription of
-  :func:`decide`, reading the same :class:`RuleParams`; ``tests/monitor/test_rule_parity.py``
-  checks every backend against :func:`decide` over streamed rollouts.
+* the fused numba kernel runs a scalar transcription of :func:`decide`
+  (:func:`rapt.monitor.fused.rule.decide`), reading the same :class:`RuleParams`;
+  ``tests/monitor/test_rule_parity.py`` checks it against the numpy monitor over streamed
+  rollouts, and ``tests/monitor/test_monitor.py`` the torch batch monitor.
 
 A new gate is added here (and transcribed into the kernel); nothing else decides.
 

@@ -27,6 +27,7 @@ from rapt._atomic import atomic_path
 from rapt._deps import require
 from rapt.checkpoint import SCHEMA_VERSION, Checkpoint
 from rapt.model import spec
+from rapt.model.gaussian import soft_clamp
 from rapt.model.spec import Architecture
 
 OPSET = 17
@@ -112,13 +113,36 @@ def _gru(g: _Graph, w, cell: spec.GRUCell, y: str, h_in: str) -> str:
     return g.op("Add", [n, g.op("Mul", [zg, g.op("Sub", [h_in, n])])], out="h_out")
 
 
+class _Value:
+    """A graph value that the shared head arithmetic (:mod:`rapt.model.gaussian`) runs on:
+    ``a + b``, ``a - b`` and ``np.logaddexp(0, a)`` (softplus) each add one node."""
+
+    def __init__(self, g: _Graph, name: str) -> None:
+        self.g, self.name = g, name
+
+    def _node(self, kind: str, *args: _Value) -> _Value:
+        if not all(isinstance(a, _Value) for a in args):
+            raise TypeError(f"ONNX tracing: {kind} of {args!r}; make constants graph values first")
+        return _Value(self.g, self.g.op(kind, [a.name for a in args]))
+
+    def __add__(self, other: _Value) -> _Value:
+        return self._node("Add", self, other)
+
+    def __sub__(self, other: _Value) -> _Value:
+        return self._node("Sub", self, other)
+
+    def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
+        if ufunc is np.logaddexp and method == "__call__" and not kwargs and inputs[0] == 0:
+            return self._node("Softplus", inputs[1])
+        return NotImplemented
+
+
 def _gaussian(g: _Graph, head: spec.GaussianHead, out: str) -> tuple[str, str]:
     d = head.obs_dim
     mu_n, raw = g.cols(out, 0, d), g.cols(out, d, 2 * d)
-    hi = g.const(np.array(head.logvar_max, np.float32), "lv_max")
-    lo = g.const(np.array(head.logvar_min, np.float32), "lv_min")
-    lv = g.op("Sub", [hi, g.op("Softplus", [g.op("Sub", [hi, raw])])])
-    lv = g.op("Add", [lo, g.op("Softplus", [g.op("Sub", [lv, lo])])])
+    hi = _Value(g, g.const(np.array(head.logvar_max, np.float32), "lv_max"))
+    lo = _Value(g, g.const(np.array(head.logvar_min, np.float32), "lv_min"))
+    lv = soft_clamp(_Value(g, raw), lo, hi).name
     if not head.probabilistic:  # unit variance: log_var = 0, same shape as mu
         lv = g.op("Mul", [mu_n, g.const(np.array(0.0, np.float32), "zero")])
     return mu_n, lv

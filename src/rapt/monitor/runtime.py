@@ -8,15 +8,13 @@ the caller.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import numpy as np
 
 from rapt.model import spec
 from rapt.model.config import ModelConfig
-
-LOG_2PI = math.log(2 * math.pi)
+from rapt.model.gaussian import soft_clamp
 
 # one layer of a step: (y, h) -> (y', h'); h changes only in the GRU cell
 _Step = Callable[[np.ndarray, np.ndarray], "tuple[np.ndarray, np.ndarray]"]
@@ -29,10 +27,6 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
 
 def _silu(x: np.ndarray) -> np.ndarray:
     return x * _sigmoid(x)
-
-
-def _softplus(x: np.ndarray) -> np.ndarray:
-    return np.logaddexp(0.0, x)
 
 
 def _identity(x: np.ndarray) -> np.ndarray:
@@ -125,13 +119,5 @@ class NumpyNet:
         g = self._head
         d = g.obs_dim
         mu, raw = y[:, :d], y[:, d:]
-        lv = g.logvar_max - _softplus(g.logvar_max - raw)
-        lv = g.logvar_min + _softplus(lv - g.logvar_min)
-        if not g.probabilistic:
-            lv = np.zeros_like(mu)
+        lv = soft_clamp(raw, g.logvar_min, g.logvar_max) if g.probabilistic else np.zeros_like(mu)
         return mu.astype(np.float32), lv.astype(np.float32), h.astype(np.float32)
-
-
-def gaussian_nll(z: np.ndarray, mu: np.ndarray, log_var: np.ndarray) -> np.ndarray:
-    """Per-dimension NLL in normalised units, the same formula as training."""
-    return 0.5 * (LOG_2PI + log_var + (z - mu) ** 2 * np.exp(-log_var))

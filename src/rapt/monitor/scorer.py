@@ -25,7 +25,8 @@ import numpy as np
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
 from rapt.errors import DataError
-from rapt.monitor.runtime import NumpyNet, gaussian_nll
+from rapt.model.gaussian import gaussian_nll
+from rapt.monitor.runtime import NumpyNet
 
 if TYPE_CHECKING:
     from rapt.model.config import ModelConfig

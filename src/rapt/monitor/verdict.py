@@ -20,9 +20,9 @@ class Verdict:
     is_anomaly: bool
     risk: float
     gates: dict[str, float]
-    """Risk of the ``local``, ``global`` and ``range`` gates."""
+    """Risk of the ``local``, ``global``, ``range`` and ``cusum`` gates (the scale of ``risk``)."""
     triggered: tuple[str, ...]
-    """Names of the dimensions whose local or range gate fired."""
+    """Names of the dimensions whose local, range or CUSUM gate fired."""
     scores: np.ndarray
     """(D,) per-dimension NLL l_{t,i}."""
     warmup: bool = False

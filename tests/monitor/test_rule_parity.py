@@ -1,4 +1,9 @@
-"""The fused numba step (``backend="fused"``) gives the numpy reference's scores and verdicts.
+"""The decision rule's parity suite: every runtime of the monitor step gives the same verdicts.
+
+The numpy monitor calls :func:`rapt.calibrate.rule.decide`; the fused numba step
+(``backend="fused"``) runs its own network and a scalar transcription of the rule. Over streamed
+nominal and faulted rollouts, both give the same scores and verdicts. (The torch batch monitor,
+which also calls ``decide``, is checked against the numpy monitor in test_monitor.py.)
 
 Tolerance: per-dimension scores within 1e-4 absolute in normalised NLL units (float32, different
 summation orders and a rational tanh); verdicts (alarm, gate, triggered channels, warm-up) equal.
