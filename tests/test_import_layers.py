@@ -12,18 +12,9 @@ import functools
 import re
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src" / "rapt"
 DOC = ROOT / "docs" / "architecture.md"
-
-# Back edges known when the test was written and being removed elsewhere: (importing module,
-# imported package). An entry that no longer occurs fails test_known_back_edges_still_exist, so
-# the list only shrinks; a new back edge is never added here, it is fixed.
-KNOWN_BACK_EDGES = {
-    ("rapt.explain.keyframe", "sim"): "keyframe rendering draws the G1 with rapt.sim.render/scene",
-}
 
 
 def _rows(marker: str) -> list[list[str]]:
@@ -85,6 +76,12 @@ def imports(module: str, path: Path) -> set[str]:
 
 
 @functools.cache
+def _edges() -> set[tuple[str, str]]:
+    """(importing package, imported package) for every import of the package."""
+    return {(_group(m), _group(t)) for m, path in _modules().items() for t in imports(m, path)}
+
+
+@functools.cache
 def back_edges() -> dict[tuple[str, str], str]:
     """(module, imported package) -> what is wrong, for every import that goes up the table."""
     layer, allowed = layers(), exceptions()
@@ -112,15 +109,18 @@ def test_every_package_has_a_layer():
 
 
 def test_no_import_goes_up_the_layers():
-    """No module imports a package in a higher layer, except the documented exceptions."""
-    new = {k: v for k, v in back_edges().items() if k not in KNOWN_BACK_EDGES}
-    assert not new, "imports against docs/architecture.md:\n" + "\n".join(sorted(new.values()))
+    """No module imports a package in a higher layer, except the document's exceptions table."""
+    bad = back_edges()
+    assert not bad, "imports against docs/architecture.md:\n" + "\n".join(sorted(bad.values()))
 
 
-@pytest.mark.parametrize("edge", sorted(KNOWN_BACK_EDGES))
-def test_known_back_edges_still_exist(edge):
-    """A known back edge that was fixed is removed from KNOWN_BACK_EDGES (the list only shrinks)."""
-    assert edge in back_edges(), f"{edge} is fixed: remove it from KNOWN_BACK_EDGES"
+def test_every_documented_exception_is_still_needed():
+    """Each row of the exceptions table names an edge that exists and goes up the layers: a fixed
+    exception is deleted from the document, so the table only lists what the code does."""
+    layer, edges = layers(), _edges()
+    for src, dst in sorted(exceptions()):
+        assert layer[dst] > layer[src], f"{DOC.name}: the exception {src} -> {dst} does not go up"
+        assert (src, dst) in edges, f"{DOC.name}: {src} no longer imports {dst}; delete the row"
 
 
 def test_the_checker_sees_lazy_and_relative_imports(tmp_path):

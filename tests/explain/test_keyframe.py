@@ -11,7 +11,12 @@ import pytest  # noqa: E402
 
 from rapt.data.synthetic import generate_oscillators  # noqa: E402
 from rapt.explain import build_evidence  # noqa: E402
-from rapt.explain.keyframe import recorded_qpos, render_keyframe  # noqa: E402
+from rapt.explain.keyframe import (  # noqa: E402
+    RenderingUnavailable,
+    recorded_qpos,
+    render_keyframe,
+    use_renderer,
+)
 
 
 def _sim_ready() -> bool:
@@ -64,9 +69,11 @@ def test_rebuilt_qpos_puts_the_feet_on_the_floor(pushed):
 @pytest.mark.slow
 def test_keyframe_png_of_the_robot(pushed, tmp_path):
     """A PNG of the robot is written (skipped where no GL backend exists)."""
+    from rapt.sim.render import G1Keyframe
+
     ep = pushed[0]
     path, note = render_keyframe(ep, pushed.dim_names, ep.length // 2, tmp_path / "keyframe.png",
-                                 width=160, height=120)
+                                 width=160, height=120, renderer=G1Keyframe())  # fmt: skip
     if path is None and "rendering unavailable" in note:
         pytest.skip(note)
     assert path is not None, note
@@ -88,3 +95,39 @@ def test_recorded_qpos_names_a_missing_joint():
     with pytest.raises(KeyError, match="q_b"):
         recorded_qpos(np.r_[0, 0, 0.8, 1, 0, 0, 0, np.zeros(6)], np.zeros(1), ["q_a"],
                       ["a", "b"], np.zeros(2), np.array([7, 8]), 9)
+
+
+class _FakeEpisode:
+    extras = {"base_state": np.zeros((3, 13)), "obs_clean": np.zeros((3, 2))}
+
+
+def test_the_installed_renderer_draws_and_its_failures_become_notes(tmp_path):
+    """render_keyframe hands the episode to the installed renderer; without one, or when it
+    cannot draw, the keyframe is a note that says why."""
+    calls = []
+
+    def drawing(ep, dim_names, step, path, width, height):
+        calls.append((dim_names, step, width, height))
+        path.write_bytes(b"png")
+
+    def no_gl(*_args):
+        raise RenderingUnavailable("no GL backend\nsecond line")
+
+    def missing(*_args):
+        raise ImportError("No module named 'mujoco'")
+
+    ep, out = _FakeEpisode(), tmp_path / "k.png"
+    previous = use_renderer(None)
+    try:
+        path, note = render_keyframe(ep, ["a", "b"], 1, out)
+        assert path is None and note.startswith("no keyframe: no renderer installed")
+        use_renderer(drawing)
+        path, note = render_keyframe(ep, ["a", "b"], 2, out, width=32, height=24)
+        assert path == out and out.read_bytes() == b"png" and calls == [(["a", "b"], 2, 32, 24)]
+        assert note.startswith("robot at the detection step 2")
+        assert render_keyframe(ep, [], 0, out, renderer=no_gl) == (
+            None, "no keyframe: rendering unavailable (no GL backend)")  # fmt: skip
+        assert "simulator stack is not installed" in render_keyframe(ep, [], 0, out,
+                                                                     renderer=missing)[1]
+    finally:
+        use_renderer(previous)

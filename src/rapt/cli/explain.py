@@ -11,6 +11,17 @@ from typer.core import TyperGroup
 from rapt.cli._common import console, friendly
 
 
+def _draw_keyframes_with_the_simulator() -> None:
+    """Evidence packages of simulator episodes get a picture of the robot (with the sim extra)."""
+    from rapt.explain.keyframe import use_renderer
+
+    try:
+        from rapt.sim.render import G1Keyframe
+    except ImportError:  # the keyframe's note says what is missing
+        return
+    use_renderer(G1Keyframe())
+
+
 def register(app: typer.Typer) -> None:
     """Add the ``explain`` and ``diagnose`` commands to ``app``."""
 
@@ -29,6 +40,7 @@ def register(app: typer.Typer) -> None:
         from rapt.data import Episodes
         from rapt.explain import SaliencyConfig, build_evidence
 
+        _draw_keyframes_with_the_simulator()
         ev = build_evidence(Checkpoint.load(checkpoint), Episodes.load(data), index, out,
                             SaliencyConfig(window=window, n_steps=steps))
         sal = ev["saliency"]
@@ -73,6 +85,7 @@ def register(app: typer.Typer) -> None:
             from rapt.data import Episodes
             from rapt.explain import build_evidence
 
+            _draw_keyframes_with_the_simulator()
             build_evidence(Checkpoint.load(checkpoint), Episodes.load(data), index, out)
         ev = load_evidence(out)
         images = [out / ev["figures"][k] for k in ("heatmap", "kinematics", "keyframe")

@@ -8,15 +8,44 @@ MuJoCo ``qpos``::
     qpos = [ pos_xyz (3) | quat_wxyz (4) | joint angles at the MJCF addresses (29) ]
                  base_state[0:7]            DEFAULT_POSE + q_<joint>
 
-MuJoCo and :mod:`rapt.sim` are imported only when a frame is drawn, so the monitor core still
-runs without them; every failure becomes a note, never an error of ``rapt explain``.
+Drawing the robot is a :class:`KeyframeRenderer`'s job, which the simulator provides
+(:class:`rapt.sim.render.G1Keyframe`) and the caller hands over: ``rapt explain`` installs it
+with :func:`use_renderer`, or a caller passes ``renderer=``. This package never imports the
+simulator or MuJoCo, and every failure becomes a note, never an error of ``rapt explain``.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
+
+
+class RenderingUnavailable(RuntimeError):
+    """The renderer is installed but cannot draw here (no GL backend, missing meshes)."""
+
+
+class KeyframeRenderer(Protocol):
+    """Draws the robot of a simulator episode at one step."""
+
+    def __call__(self, ep, dim_names: list[str], step: int, path: Path, width: int,
+                 height: int) -> None:  # fmt: skip
+        """Write a ``width`` x ``height`` PNG of ``ep`` at ``step`` to ``path``.
+
+        Raises ImportError when its stack is not installed and :class:`RenderingUnavailable` when
+        it cannot draw on this machine; any other error is reported as it is.
+        """
+
+
+_renderer: KeyframeRenderer | None = None
+
+
+def use_renderer(renderer: KeyframeRenderer | None) -> KeyframeRenderer | None:
+    """Draw every later keyframe with ``renderer`` (None: no keyframes); returns the previous one."""
+    global _renderer
+    previous, _renderer = _renderer, renderer
+    return previous
 
 
 def recorded_qpos(base_state: np.ndarray, obs_clean: np.ndarray, dim_names: list[str],
@@ -44,27 +73,24 @@ def recorded_qpos(base_state: np.ndarray, obs_clean: np.ndarray, dim_names: list
 
 
 def render_keyframe(ep, dim_names: list[str], step: int, path: Path, width: int = 480,
-                    height: int = 360) -> tuple[Path | None, str]:
-    """Render ``ep`` at ``step`` to ``path``; returns (path or None, a one-line note)."""
+                    height: int = 360,
+                    renderer: KeyframeRenderer | None = None) -> tuple[Path | None, str]:  # fmt: skip
+    """Render ``ep`` at ``step`` to ``path``; returns (path or None, a one-line note).
+
+    ``renderer``: what draws the robot; default the one installed with :func:`use_renderer`.
+    """
     if "base_state" not in ep.extras or "obs_clean" not in ep.extras:
         return None, "no keyframe: not a simulator episode (no base_state / obs_clean recorded)"
+    renderer = renderer if renderer is not None else _renderer
+    if renderer is None:
+        return None, ("no keyframe: no renderer installed ('rapt explain' draws the robot with "
+                      "the simulator: pip install 'rapt-monitor[sim]')")  # fmt: skip
     try:
-        from rapt.sim import render  # sets MUJOCO_GL=osmesa unless the caller chose a backend
-        from rapt.sim.scene import DEFAULT_POSE, JOINTS
+        renderer(ep, list(dim_names), step, Path(path), width, height)
     except ImportError as exc:
         return None, f"no keyframe: the simulator stack is not installed ({exc})"
-    try:
-        camera = render._Camera(width, height)
-    except Exception as exc:  # no GL backend, missing meshes: keep the rest of the package
+    except RenderingUnavailable as exc:
         return None, f"no keyframe: rendering unavailable ({str(exc).splitlines()[0][:200]})"
-    try:
-        m, mj = camera.model, camera.mujoco
-        adr = [m.jnt_qposadr[mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, f"{j}_joint")] for j in JOINTS]
-        qpos = recorded_qpos(ep.extras["base_state"][step], ep.extras["obs_clean"][step],
-                             list(dim_names), list(JOINTS), DEFAULT_POSE, np.array(adr), m.nq)
-        render.write_png(path, camera.frame(qpos))
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - a keyframe never fails the evidence package
         return None, f"no keyframe: {type(exc).__name__}: {str(exc)[:200]}"
-    finally:
-        camera.close()
-    return path, f"robot at the detection step {step}, rebuilt from the recorded base state"
+    return Path(path), f"robot at the detection step {step}, rebuilt from the recorded base state"

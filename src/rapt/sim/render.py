@@ -90,6 +90,36 @@ class _Camera:
         self.renderer.close()
 
 
+class G1Keyframe:
+    """The G1 at one recorded step of a simulator episode: the keyframe renderer of
+    ``rapt explain`` (a :class:`rapt.explain.keyframe.KeyframeRenderer`).
+
+    The pose is rebuilt from the episode's recorded base state and clean observation
+    (:func:`rapt.explain.keyframe.recorded_qpos`); one camera per picture, closed after it.
+    """
+
+    def __call__(self, ep, dim_names: list[str], step: int, path: Path, width: int,
+                 height: int) -> None:  # fmt: skip
+        import mujoco  # noqa: F401 - an ImportError here: the sim extra is not installed
+
+        from rapt.explain.keyframe import RenderingUnavailable, recorded_qpos
+        from rapt.sim.scene import DEFAULT_POSE, JOINTS
+
+        try:
+            camera = _Camera(width, height)
+        except Exception as exc:  # no GL backend, missing meshes or assets
+            raise RenderingUnavailable(str(exc)) from exc
+        try:
+            m, mj = camera.model, camera.mujoco
+            adr = [m.jnt_qposadr[mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, f"{j}_joint")]
+                   for j in JOINTS]  # fmt: skip
+            qpos = recorded_qpos(ep.extras["base_state"][step], ep.extras["obs_clean"][step],
+                                 list(dim_names), list(JOINTS), DEFAULT_POSE, np.array(adr), m.nq)
+            write_png(path, camera.frame(qpos))
+        finally:
+            camera.close()
+
+
 def play_episode(
     out: str | os.PathLike,
     task: str = "velocity",
