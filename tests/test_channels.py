@@ -15,8 +15,8 @@ from rapt.errors import CheckpointError, ConfigError
 
 def _schema():
     return ChannelSchema((
-        ChannelSpec("q_knee", "joint_pos", joint="knee", group="leg", lo=-0.5, hi=2.0, unit="rad"),
-        ChannelSpec("dq_knee", "joint_vel", joint="knee", group="leg"),
+        ChannelSpec("q_knee", "joint_pos", joint="knee", group="left_leg", lo=-0.5, hi=2.0, unit="rad"),
+        ChannelSpec("dq_knee", "joint_vel", joint="knee", group="left_leg"),
         ChannelSpec("cmd_vx", "command", axis="vx", lo=-1.0, hi=1.0),
     ), source="test")  # fmt: skip
 
@@ -39,6 +39,18 @@ def test_bad_declarations_name_the_channel_and_the_fix():
         ChannelSchema.from_dict({"channels": [{"name": "q", "limit": 1}]})
     with pytest.raises(ConfigError, match="missing \\['x'\\]"):
         _schema().check_names(["q_knee", "dq_knee", "cmd_vx", "x"])
+    with pytest.raises(ConfigError, match="'q'.*group='legs' is not a body part; choose one of left_leg"):
+        ChannelSpec("q", "joint_pos", group="legs")
+
+
+def test_body_part_region_and_side_come_from_the_declaration():
+    """A declared body part gives its region and side; an undeclared one is ``unknown`` except
+    for IMU and command roles, whatever the channel is called."""
+    knee = _schema()["q_knee"]
+    assert (knee.body_part, knee.region, knee.side) == ("left_leg", "legs", "left")
+    assert ChannelSpec("left_knee_pos", "joint_pos").body_part == "unknown"
+    assert ChannelSpec("w", "gyro").body_part == "imu" and _schema()["cmd_vx"].body_part == "command"
+    assert ChannelSpec("g", "gravity", group="torso").region == "torso"
 
 
 def test_the_range_gate_uses_the_declared_envelope_not_the_observed_draws():

@@ -11,6 +11,21 @@ needs to know what a channel *means* reads it from here, never from a name prefi
 
 A channel with no declared limit has ``lo``/``hi`` of ``None``; the calibration then falls back to
 the observed range for that channel and says so in its report.
+
+Body parts have one vocabulary, :data:`BODY_PARTS`. A channel's ``group`` names one of them; when
+it names none, an IMU channel (role ``gyro``, ``gravity``, ``orientation``, ``linear_acc``) is in
+``imu``, a ``command`` channel in ``command`` and any other in ``unknown``, never a guess from
+its name (:attr:`ChannelSpec.body_part`). Saliency, evidence, drift and diagnosis read it from
+here. Each part has a *region* (both legs pool into ``legs``, both arms into ``arms``, every other
+part is its own region) and, for a limb, a *side*::
+
+    body part                      region    side
+    left_leg / right_leg           legs      left / right
+    front_left_leg ... rear_right  legs      left / right   (quadrupeds)
+    left_arm / right_arm           arms      left / right
+    torso (waist joints)           torso     -
+    head, base, imu, command       itself    -
+    unknown (nothing declared)     unknown   -
 """
 
 from __future__ import annotations
@@ -38,6 +53,33 @@ ROLES: tuple[str, ...] = (
 
 SCHEMA_VERSION = 1
 
+_PARTS: dict[str, tuple[str, str | None]] = {
+    "left_leg": ("legs", "left"), "right_leg": ("legs", "right"),
+    "front_left_leg": ("legs", "left"), "front_right_leg": ("legs", "right"),
+    "rear_left_leg": ("legs", "left"), "rear_right_leg": ("legs", "right"),
+    "left_arm": ("arms", "left"), "right_arm": ("arms", "right"),
+    "torso": ("torso", None), "head": ("head", None), "base": ("base", None),
+    "imu": ("imu", None), "command": ("command", None), "unknown": ("unknown", None),
+}  # fmt: skip
+"""Body part -> (region, side): the one body-part vocabulary (see the module docstring)."""
+_ROLE_PARTS = {"gyro": "imu", "gravity": "imu", "orientation": "imu", "linear_acc": "imu",
+               "command": "command"}  # fmt: skip
+"""The body part of a channel of these roles that declares none."""
+BODY_PARTS: tuple[str, ...] = tuple(_PARTS)
+"""Every body part a channel's ``group`` may name; ``unknown`` is what an undeclared one reads as."""
+REGIONS: tuple[str, ...] = tuple(dict.fromkeys(r for r, _ in _PARTS.values()))
+"""The regions body parts pool into (``legs``, ``arms``, ``torso``, ...)."""
+
+
+def region_of(body_part: str | None) -> str:
+    """The region of a body part (``left_leg`` -> ``legs``); ``unknown`` for None or ``unknown``."""
+    return _PARTS.get(body_part or "unknown", ("unknown", None))[0]
+
+
+def side_of(body_part: str | None) -> str | None:
+    """``left`` / ``right`` for a sided limb, else None."""
+    return _PARTS.get(body_part or "unknown", ("unknown", None))[1]
+
 
 @dataclass(frozen=True)
 class ChannelSpec:
@@ -52,7 +94,8 @@ class ChannelSpec:
     axis: str | None = None
     """The axis of a vector quantity (``x``, ``y``, ``z``, ``w``, or a command key like ``vx``)."""
     group: str | None = None
-    """Body part for grouping saliency and drift (e.g. ``left_leg``, ``imu``)."""
+    """Body part, one of :data:`BODY_PARTS` (``left_leg``, ``torso``, ``imu``, ...); saliency,
+    evidence, drift and diagnosis group channels by it. None: ``unknown``."""
     lo: float | None = None
     """Declared lower limit in physical units (None: not declared)."""
     hi: float | None = None
@@ -64,6 +107,11 @@ class ChannelSpec:
         if self.role not in ROLES:
             raise ConfigError(
                 f"channel {self.name!r}: role={self.role!r}; choose one of {', '.join(ROLES)}"
+            )
+        if self.group is not None and self.group not in _PARTS:
+            raise ConfigError(
+                f"channel {self.name!r}: group={self.group!r} is not a body part; choose one of "
+                f"{', '.join(BODY_PARTS)} (a limb by side: left_leg, right_arm, ...), or omit it"
             )
         for side in ("lo", "hi"):
             v = getattr(self, side)
@@ -78,6 +126,22 @@ class ChannelSpec:
     @property
     def has_envelope(self) -> bool:
         return self.lo is not None and self.hi is not None
+
+    @property
+    def body_part(self) -> str:
+        """The declared body part; without one ``imu`` for an IMU role, ``command`` for a command,
+        else ``unknown``."""
+        return self.group or _ROLE_PARTS.get(self.role, "unknown")
+
+    @property
+    def region(self) -> str:
+        """The body part's region (``legs`` for either leg); see :func:`region_of`."""
+        return region_of(self.body_part)
+
+    @property
+    def side(self) -> str | None:
+        """``left`` / ``right`` for a channel of a sided limb, else None."""
+        return side_of(self.body_part)
 
 
 _SPEC_KEYS = {f.name for f in fields(ChannelSpec)}
@@ -181,7 +245,8 @@ class ChannelSchema:
 
     @staticmethod
     def unknown(dim_names: Iterable[str], source: str = "undeclared") -> ChannelSchema:
-        """Every channel ``other`` and without limits: nothing role-specific can run."""
+        """Every channel ``other``, body part ``unknown`` and without limits: nothing role- or
+        body-part-specific can run (meaning is never guessed from the names)."""
         return ChannelSchema(tuple(ChannelSpec(str(n)) for n in dim_names), source=source)
 
     @staticmethod
@@ -285,4 +350,5 @@ def read_mapping_file(path: str | Path, what: str) -> dict[str, Any]:
     return dict(data)
 
 
-__all__ = ["ROLES", "ChannelSchema", "ChannelSpec", "Role", "read_mapping_file"]
+__all__ = ["BODY_PARTS", "REGIONS", "ROLES", "ChannelSchema", "ChannelSpec", "Role", "read_mapping_file",
+           "region_of", "side_of"]

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rapt.channels import ChannelSchema
 from rapt.data.synthetic import generate_oscillators
 from rapt.errors import ConfigError
-from rapt.explain import SaliencyConfig, body_part, detect, integrated_gradients
+from rapt.explain import SaliencyConfig, detect, integrated_gradients
 
 
 @pytest.fixture(scope="module")
@@ -59,12 +60,22 @@ def test_reconstruction_objective_supported(recon_ckpt):
     assert sal.relative_completeness_error < 0.01
 
 
-def test_body_parts_from_g1_and_unknown_names():
-    """G1 names map to body parts; unknown names fall back to 'other'."""
-    got = [body_part(n) for n in ("q_left_knee", "dq_waist_yaw", "q_right_elbow",
-                                  "base_ang_vel_x", "proj_grav_z", "cmd_vx", "act_left_hip_roll",
-                                  "x0", "u3")]
-    assert got == ["legs", "waist", "arms", "imu", "imu", "command", "actions", "other", "other"]
+def test_groups_come_from_the_schema_not_the_names(dynamics_ckpt, bias_detections):
+    """Without a declared schema every observation column is ``unknown`` and the action inputs
+    ``actions``; a role map passed in gives the groups (and shares) it declares."""
+    eps, i, step = bias_detections[0]
+    assert dynamics_ckpt.channels is None
+    sal = integrated_gradients(dynamics_ckpt, eps.obs[i], eps.actions[i], step,
+                               SaliencyConfig(window=50))  # fmt: skip
+    d = len(dynamics_ckpt.dim_names)
+    assert sal.groups == ["unknown"] * d + ["actions"] * (len(sal.names) - d)
+    roles = {n: {"role": "joint_pos", "group": "left_leg"} for n in eps.dim_names if n[0] == "x"}
+    declared = ChannelSchema.from_role_map(eps.dim_names, roles, "test role map")
+    again = integrated_gradients(dynamics_ckpt, eps.obs[i], eps.actions[i], step,
+                                 SaliencyConfig(window=50), channels=declared)  # fmt: skip
+    assert [g for g, n in zip(again.groups, again.names, strict=True) if n[0] == "x"] == ["legs"] * len(roles)
+    assert set(again.group_shares()) == {"legs", "unknown", "actions"}
+    assert sum(again.group_shares().values()) == pytest.approx(1.0)
 
 
 def test_config_rejects_bad_values():

@@ -11,7 +11,9 @@ weight to the causes that would produce it. Two layers:
   the alarm time from the start of the log.
 
 Scores are relative; the output is a ranking with the reasons that produced it. Causes missing
-from a user taxonomy are skipped (rules address causes by key). Thresholds were set by hand on a
+from a user taxonomy are skipped (rules address causes by key). What a channel is (its group,
+body part, side, kind, joint) is what the evidence recorded from the channel schema
+(:func:`rapt.explain.groups.describe`); no rule reads it from a channel's name. Thresholds were set by hand on a
 development set of simulated walks (docs/explain.md), never fitted to labels.
 """
 
@@ -23,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from rapt.channels import region_of
 from rapt.diagnose.taxonomy import DEFAULT_TAXONOMY, Cause
-from rapt.explain.groups import body_part, side
 
 Add = Callable[[str, float, str], None]
 """``add(cause_key, weight, reason)``: what every rule calls."""
@@ -38,12 +40,22 @@ def _cut_short(evidence: dict[str, Any], seconds: float) -> bool:
     return steps is not None and (steps - det["step"]) * ep.get("dt", 0.02) < seconds
 
 
-def _pair(a: str, b: str) -> bool:
-    """Same joint and kind on opposite sides (q_left_knee / q_right_knee)."""
-    sa, sb = side(a), side(b)
-    if not sa or not sb or sa == sb:
+def _pair(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Two signatures of the same kind of the mirrored joint on opposite sides (q_left_knee /
+    q_right_knee), as the schema declares them: opposite ``side``, the same ``kind`` and joints
+    whose declared names differ only by the side."""
+    sa, sb, ja, jb = a.get("side"), b.get("side"), a.get("joint"), b.get("joint")
+    if not sa or not sb or sa == sb or not ja or not jb or a.get("kind") != b.get("kind"):
         return False
-    return a.replace(sa, "") == b.replace(sb, "")
+    return ja.replace(sa, "") == jb.replace(sb, "")
+
+
+def _share(shares: dict[str, float], group: str) -> float:
+    """The attribution share of ``group``; evidence written before the torso had its body-part
+    name calls it ``waist``."""
+    if group == "torso":
+        return float(shares.get("torso", shares.get("waist", 0.0)))
+    return float(shares.get(group, 0.0))
 
 
 def _saliency_rules(evidence: dict[str, Any], add: Add) -> None:
@@ -66,7 +78,7 @@ def _saliency_rules(evidence: dict[str, Any], add: Add) -> None:
     if top is not None:
         _top_signature_rules(top, float(det.get("persistence", 0.0)), conc, add)
     # only readings can be swapped; left/right actions move together in any gait
-    if len(sig) >= 2 and _pair(sig[0]["name"], sig[1]["name"]) and sig[0]["kind"] != "action":
+    if len(sig) >= 2 and _pair(sig[0], sig[1]) and sig[0]["kind"] != "action":
         add("swapped_channels", 3.0, f"top pair {sig[0]['name']} / {sig[1]['name']} is left/right")
     if sum(x["frozen"] > 0.8 for x in sig) >= 3:
         add("communication_dropout", 2.5, "several readings frozen at once")
@@ -117,7 +129,7 @@ def _share_rules(evidence: dict[str, Any], top: dict[str, Any] | None, add: Add)
     persist = float(evidence["detection"].get("persistence", 0.0))
     broad = float(evidence.get("concentration", 0.0)) < 0.3
     fell = _cut_short(evidence, 2.0)
-    imu = shares.get("imu", 0.0)
+    imu = _share(shares, "imu")
     if imu > 0.3:
         add("imu_frame", 1.0 * imu, f"IMU carries {imu:.0%} of the attribution")
         add(
@@ -125,18 +137,18 @@ def _share_rules(evidence: dict[str, Any], top: dict[str, Any] | None, add: Add)
             2.0 * imu * (1.0 if persist < 0.3 else 0.4),
             "IMU-led" + (" transient" if persist < 0.3 else "") + " disturbance",
         )
-    legs = shares.get("legs", 0.0)
+    legs = _share(shares, "legs")
     if broad and legs > 0.3:
         add("terrain_contact", 1.5 * legs + (0.8 if fell else 0.0), f"legs broadly ({legs:.0%})")
         add("actuator_dynamics", 1.0 * legs * (1.0 if persist > 0.3 else 0.5), "legs, persistent")
         add("payload_mismatch", 0.8 * legs * (1.0 if persist > 0.5 else 0.4), "legs, persistent")
-    if broad and shares.get("waist", 0.0) > 0.2:
-        add("payload_mismatch", 1.0, "waist carries the attribution")
-    acts = shares.get("actions", 0.0)
+    if broad and _share(shares, "torso") > 0.2:
+        add("payload_mismatch", 1.0, "the torso (waist joints) carries the attribution")
+    acts = _share(shares, "actions")
     actuated = any(
         x["kind"] in ("action", "other") and x["name"] != (top or {}).get("name") for x in sig[:2]
     )
-    if acts > 0.25 or (top is not None and top["name"].startswith(("act_", "u"))):
+    if acts > 0.25 or (top is not None and top["kind"] == "action"):
         add("actuator_gain_loss", 2.0 * max(acts, 0.3), f"actions carry {acts:.0%}")
         add("motor_failure", 1.2 * max(acts, 0.3), "action-tracking mismatch")
         add("actuator_dynamics", 0.8 * max(acts, 0.3), "action-tracking mismatch")
@@ -154,15 +166,11 @@ def _context_rules(evidence: dict[str, Any], top: dict[str, Any] | None, add: Ad
     t_start = float(det["time_from_start_s"])
     if 1.0 <= t_start < 2.5 and float(evidence.get("concentration", 0.0)) < 0.3:
         add("controller_config", 1.0, "early, broad deviation")
-    if (
-        shares.get("arms", 0.0) > 0.2
-        and shares.get("legs", 0.0) > 0.2
-        and (top or {}).get("jump", 0) > 5
-    ):
+    if _share(shares, "arms") > 0.2 and _share(shares, "legs") > 0.2 and (top or {}).get("jump", 0) > 5:
         add("self_collision", 1.0, "arms and legs jump together")
-    range_dims = [g["name"] for g in det["gates"]["range"]]
-    cmd = shares.get("command", 0.0)
-    if cmd > 0.2 or any(n.startswith("cmd_") for n in range_dims):
+    range_dims = det["gates"]["range"]
+    cmd = _share(shares, "command")
+    if cmd > 0.2 or any(g.get("kind") == "command" for g in range_dims):
         add("command_out_of_range", 3.0 if range_dims else 1.5 * cmd, "the command drives it")
     add("policy_out_of_distribution", 0.2, "no specific hardware signature (prior)")
 
@@ -389,7 +397,7 @@ def _drive_rules(
             "and velocity agree: the joint really moves, unpowered",
         )
         add("actuator_gain_loss", 2.0, "one drive lost its grip")
-    legs = [j for j in joints if j["ratio"] >= 8 and body_part("q_" + j["name"]) == "legs"]
+    legs = [j for j in joints if j["ratio"] >= 8 and region_of(j.get("body_part")) == "legs"]
     if len(legs) >= 2:
         add(
             "actuator_gain_loss",

@@ -17,12 +17,11 @@ from typing import Any
 import numpy as np
 
 from rapt._atomic import atomic_path
-from rapt.calibrate import Calibration
 from rapt.channels import ChannelSchema
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
-from rapt.errors import DataError, NotFittedError
-from rapt.explain.groups import body_part, signal_kind
+from rapt.errors import DataError
+from rapt.explain.groups import describe
 from rapt.explain.physical import physical_checks
 from rapt.explain.saliency import SaliencyConfig, integrated_gradients
 from rapt.monitor.scorer import Scorer
@@ -42,11 +41,9 @@ def detect(ckpt: Checkpoint, episodes: Episodes, index: int) -> dict[str, Any]:
 
     Returns risk (T,), per-gate risks, the alarm step and the gates and dimensions that fired.
     """
-    if ckpt.calibration is None:
-        raise NotFittedError("checkpoint is not calibrated; run 'rapt calibrate' first")
+    cal = ckpt.require_calibration()
     if not 0 <= index < len(episodes):
         raise DataError(f"episode index {index} outside 0..{len(episodes) - 1}")
-    cal = Calibration.from_dict(ckpt.calibration)
     scores, obs, valid = Scorer(ckpt).score_episodes(episodes.select([index]))[0]
     risk = cal.episode_risk(scores, obs, valid)
     alarms = np.nonzero(risk >= 1.0)[0]
@@ -78,9 +75,12 @@ def detect(ckpt: Checkpoint, episodes: Episodes, index: int) -> dict[str, Any]:
 
 
 def signatures(
-    obs: np.ndarray, names: list[str], dims: list[int], onset: int, detection: int
+    obs: np.ndarray, schema: ChannelSchema, dims: list[int], onset: int, detection: int
 ) -> list[dict[str, Any]]:
     """Kinematic signatures of ``dims`` around the IG onset (physical units, ratios unitless).
+
+    Each names its channel and what the schema declares it to be (attribution ``group``,
+    ``body_part``, ``side``, signal ``kind``, ``joint``; :func:`rapt.explain.groups.describe`).
 
     * ``frozen``: fraction of exactly repeated samples from detection - 25 to + 50 steps.
     * ``jump``: largest step change from the onset to the detection over the median step change before it.
@@ -89,6 +89,7 @@ def signatures(
     * ``saturation``: fraction of samples after onset within 1 % of the episode's extreme.
     """
     T = len(obs)
+    names = schema.names
     lo, hi = max(0, onset - 100), min(T, max(detection + 50, onset + 25))
     out = []
     for j in dims:
@@ -103,8 +104,7 @@ def signatures(
         out.append(
             {
                 "name": names[j],
-                "group": body_part(names[j]),
-                "kind": signal_kind(names[j]),
+                **describe(schema.channels[j]),
                 "frozen": _frozen(x[max(0, detection - 25) : min(T, detection + 50)]),
                 "jump": float(around.max() / med) if len(around) else 0.0,
                 "amplitude_ratio": float((post.std() + 1e-9) / (pre.std() + 1e-9)),
@@ -123,9 +123,12 @@ def _frozen(x: np.ndarray) -> float:
     return float((np.abs(np.diff(x)) < 1e-9).mean()) if len(x) > 1 else 0.0
 
 
-def _command_history(episodes: Episodes, index: int, detection: int) -> dict[str, Any] | None:
+def _command_history(
+    episodes: Episodes, schema: ChannelSchema, index: int, detection: int
+) -> dict[str, Any] | None:
+    """The declared command channels (role ``command``) every 0.5 s and at the detection."""
     names = episodes.dim_names
-    cmd = [j for j, n in enumerate(names) if body_part(n) == "command"]
+    cmd = schema.indices("command").tolist()
     if not cmd:
         return None
     obs = episodes.obs[index]
@@ -138,6 +141,15 @@ def _command_history(episodes: Episodes, index: int, detection: int) -> dict[str
     }
 
 
+def _declared_gates(gates: dict[str, Any], schema: ChannelSchema) -> dict[str, Any]:
+    """The fired gates with what the schema declares each fired channel to be."""
+
+    def with_spec(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        return [{**r, **describe(schema[r["name"]])} for r in rows]
+
+    return {**gates, "local": with_spec(gates["local"]), "range": with_spec(gates["range"])}
+
+
 def role_shares(attributions: np.ndarray, schema: ChannelSchema, smooth: int = 5) -> dict[str, Any]:
     """Share of the absolute attribution per declared role and per declared body group, and each
     role's onset (steps before the window end where its smoothed |attribution| first passes 20 %
@@ -147,7 +159,7 @@ def role_shares(attributions: np.ndarray, schema: ChannelSchema, smooth: int = 5
     d = len(schema)
     total = max(float(mag.sum()), 1e-300)
     roles = [c.role for c in schema.channels] + ["action_input"] * (mag.shape[1] - d)
-    groups = [c.group or "none" for c in schema.channels] + ["action_input"] * (mag.shape[1] - d)
+    groups = [c.body_part for c in schema.channels] + ["action_input"] * (mag.shape[1] - d)
     by_role: dict[str, float] = {}
     by_group: dict[str, float] = {}
     onset: dict[str, int] = {}
@@ -216,7 +228,8 @@ def build_evidence(
     # The range gate can fire on the very first sample (a bad initial state); forward dynamics
     # has no prediction there, so explain the first predicted step instead.
     ig_step = max(step, 1) if ckpt.model.objective == "forward_dynamics" else step
-    sal = integrated_gradients(ckpt, ep.obs, ep.actions, ig_step, cfg, dt=episodes.dt)
+    sal = integrated_gradients(ckpt, ep.obs, ep.actions, ig_step, cfg, dt=episodes.dt,
+                               channels=schema)
     summary = sal.summary(cfg)
     onset = summary["onset_step"]
     d = len(ckpt.dim_names)
@@ -239,17 +252,17 @@ def build_evidence(
             "time_from_start_s": step * episodes.dt,
             "peak_risk": float(np.max(det["risk"])),
             "persistence": det["persistence"],
-            "gates": det["gates"],
+            "gates": _declared_gates(det["gates"], schema),
         },
         "saliency": summary,
         "saliency_roles": role_shares(sal.attributions, schema, cfg.smooth),
         "risk_profile": risk_profile(det["risk"], step, episodes.dt),
         "concentration": obs_stats[0]["abs_total"] / max(obs_abs, 1e-12) if obs_stats else 0.0,
-        "signatures": signatures(ep.obs, ckpt.dim_names, dims, onset, step),
+        "signatures": signatures(ep.obs, schema, dims, onset, step),
         "checks": physical_checks(
             ep.obs, schema, ep.actions, episodes.action_names, episodes.dt, step, onset
         ),
-        "commands": _command_history(episodes, index, step),
+        "commands": _command_history(episodes, schema, index, step),
         "context": {k: meta[k] for k in CONTEXT_META if k in meta},
         "figures": {},
         "ground_truth": {"fault": ep.fault, "onset": int(ep.onset), "label": int(ep.label)},

@@ -1,68 +1,67 @@
-"""Body-part grouping and signal kinds from dimension names alone.
+"""Attribution groups and signal kinds of channels, read from their declared schema only.
 
-G1 names (``q_left_knee``, ``dq_waist_yaw``, ``act_right_elbow``, ``base_ang_vel_x``,
-``proj_grav_z``, ``cmd_vx``) map to legs / waist / arms / imu / command / actions; anything else
-(e.g. the synthetic ``x0``, ``v0``, ``u0``) maps to ``other``, never to an error.
+What a channel is comes from its :class:`rapt.channels.ChannelSpec` (role and body part), never
+from its name: a log with other names but the same declared schema gets the same groups, and a
+channel nothing was declared for is ``unknown`` / ``other``, never a guess.
+
+The attribution group of a channel (saliency shares, evidence signatures, the diagnosis rubric):
+
+* ``actions`` for the policy's last action (role ``last_action``), whatever limb it drives, and for
+  the action inputs of a forward-dynamics monitor;
+* ``command`` for a command channel (role ``command``);
+* otherwise the region of its body part (:func:`rapt.channels.region_of`): ``legs``, ``arms``,
+  ``torso``, ``imu``, ``base``, ``head`` or ``unknown``.
+
+For the G1 simulator's schema these are the groups the names suggest (a test checks all 96
+channels): ``q_left_knee`` is ``legs``, ``dq_waist_yaw`` ``torso``, ``act_left_hip_roll``
+``actions``, ``proj_grav_z`` ``imu``.
 """
 
 from __future__ import annotations
 
-BODY_PARTS = ("legs", "waist", "arms", "imu", "command", "actions", "other")
+from rapt.channels import REGIONS, ChannelSchema, ChannelSpec
 
-_LEG_WORDS = ("hip", "knee", "ankle", "leg", "foot", "thigh", "shin", "calf")
-_ARM_WORDS = ("shoulder", "elbow", "wrist", "arm", "hand")
-_IMU_WORDS = ("base_ang_vel", "proj_grav", "gyro", "imu", "base_lin_acc", "accel", "orientation")
+GROUPS: tuple[str, ...] = tuple(dict.fromkeys((*REGIONS, "actions")))
+"""Every attribution group: the body-part regions and ``actions``."""
+
+KINDS: dict[str, str] = {
+    "joint_pos": "position",
+    "joint_vel": "velocity",
+    "joint_torque": "torque",
+    "last_action": "action",
+    "gyro": "gyro",
+    "gravity": "gravity",
+    "command": "command",
+}
+"""Role -> signal kind of the evidence signatures; every other role is ``other``."""
 
 
-def body_part(name: str) -> str:
-    """The body part of one dimension name; ``other`` when the name says nothing."""
-    n = name.lower()
-    if n.startswith("cmd_") or n.startswith("command"):
-        return "command"
-    if n.startswith("act_") or n.startswith("action"):
+def group_of(spec: ChannelSpec) -> str:
+    """The attribution group of one declared channel (see the module docstring)."""
+    if spec.role == "last_action":
         return "actions"
-    if any(w in n for w in _IMU_WORDS):
-        return "imu"
-    if "waist" in n or "torso" in n:
-        return "waist"
-    if any(w in n for w in _LEG_WORDS):
-        return "legs"
-    if any(w in n for w in _ARM_WORDS):
-        return "arms"
-    return "other"
-
-
-def signal_kind(name: str) -> str:
-    """position, velocity, action, gyro, gravity, command or other."""
-    n = name.lower()
-    if n.startswith("q_"):
-        return "position"
-    if n.startswith("dq_"):
-        return "velocity"
-    if n.startswith("act_"):
-        return "action"
-    if "ang_vel" in n or "gyro" in n:
-        return "gyro"
-    if "grav" in n:
-        return "gravity"
-    if n.startswith("cmd_"):
+    if spec.role == "command":
         return "command"
-    return "other"
+    return spec.region
 
 
-def side(name: str) -> str | None:
-    """``left`` / ``right`` when the name says so."""
-    n = name.lower()
-    if "left" in n:
-        return "left"
-    if "right" in n:
-        return "right"
-    return None
+def signal_kind(spec: ChannelSpec) -> str:
+    """position, velocity, torque, action, gyro, gravity, command or other (from the role)."""
+    return KINDS.get(spec.role, "other")
 
 
-def joint_of(name: str) -> str | None:
-    """The joint a ``q_`` / ``dq_`` / ``act_`` name refers to, else None."""
-    for prefix in ("q_", "dq_", "act_"):
-        if name.startswith(prefix):
-            return name[len(prefix):]
-    return None
+def channel_groups(schema: ChannelSchema, extra: int = 0) -> list[str]:
+    """The attribution group of each channel of ``schema``, then ``actions`` for ``extra`` action
+    input columns (a forward-dynamics monitor's)."""
+    return [group_of(c) for c in schema.channels] + ["actions"] * extra
+
+
+def describe(spec: ChannelSpec) -> dict[str, str | None]:
+    """What evidence records of a channel: attribution group, body part, side, kind and joint."""
+    return {
+        "group": group_of(spec),
+        "body_part": spec.body_part,
+        "side": spec.side,
+        "kind": signal_kind(spec),
+        "joint": spec.joint,
+    }

@@ -481,9 +481,19 @@ def physical_checks(
             "imu": imu_consistency(g, obs[:, w_cols], dt, ref, post, search)
             if w_cols is not None and g is not None
             else None,
-            "tracking": tracking(obs, targets, ref, post, dt),
+            "tracking": _with_body_parts(tracking(obs, targets, ref, post, dt), schema),
         }
     )
+
+
+def _with_body_parts(tr: dict[str, Any] | None, schema: ChannelSchema) -> dict[str, Any] | None:
+    """Each tracked joint with the body part its position channel declares."""
+    if tr is None:
+        return None
+    pos = schema.joints("joint_pos")
+    for r in tr["joints"]:
+        r["body_part"] = schema.channels[pos[r["name"]]].body_part
+    return tr
 
 
 def _rounded(x: Any, digits: int = 4) -> Any:

@@ -27,9 +27,10 @@ from typing import Literal
 import numpy as np
 
 from rapt._deps import require
+from rapt.channels import ChannelSchema
 from rapt.checkpoint import Checkpoint
 from rapt.errors import ConfigError, DataError
-from rapt.explain.groups import body_part
+from rapt.explain.groups import channel_groups
 
 
 @dataclass(frozen=True)
@@ -71,7 +72,8 @@ class Saliency:
     names: list[str]
     """Observation dimension names, then (forward dynamics) the action names."""
     groups: list[str]
-    """Body part of each column (legs, waist, arms, imu, command, actions, other)."""
+    """Attribution group of each column, from the channel schema
+    (:data:`rapt.explain.groups.GROUPS`: legs, arms, torso, imu, command, actions, unknown, ...)."""
     start: int
     detection: int
     dt: float
@@ -115,7 +117,7 @@ class Saliency:
         return sorted(out, key=lambda r: -r["abs_total"])
 
     def group_shares(self) -> dict[str, float]:
-        """Share of the absolute attribution per body part (sums to 1)."""
+        """Share of the absolute attribution per attribution group (sums to 1)."""
         mag = np.abs(self.attributions).sum(axis=0)
         total = max(float(mag.sum()), 1e-300)
         shares: dict[str, float] = {}
@@ -173,6 +175,7 @@ def integrated_gradients(
     detection: int,
     cfg: SaliencyConfig | None = None,
     dt: float | None = None,
+    channels: ChannelSchema | None = None,
 ) -> Saliency:
     """Attribute the NLL at ``detection`` to the normalised window before it.
 
@@ -183,11 +186,15 @@ def integrated_gradients(
         detection: episode step of the detection (>= 1 for forward dynamics).
         cfg: window, integration steps, backend.
         dt: seconds per step (default the checkpoint's).
+        channels: what each observation channel is (its role and body part give its group);
+            default the checkpoint's schema, where an undeclared channel is ``unknown``.
     """
     torch = require("torch", extra="train", purpose="saliency (rapt explain)")
     from rapt.model.network import gaussian_nll
 
     cfg = cfg or SaliencyConfig()
+    schema = channels if channels is not None else ckpt.channel_schema()
+    schema.check_names(ckpt.dim_names, where="checkpoint")
     dynamics = ckpt.model.objective == "forward_dynamics"
     T = obs.shape[0]
     if not (1 if dynamics else 0) <= detection < T:
@@ -237,7 +244,7 @@ def integrated_gradients(
     attr_np = attr[0].numpy().astype(np.float64)
     with torch.no_grad():
         f_in, f_base = float(objective(x)[0]), float(objective(base)[0])
-    groups = [body_part(n) for n in names[:d]] + ["actions"] * (len(names) - d)
+    groups = channel_groups(schema, extra=len(names) - d)
     return Saliency(
         attributions=attr_np,
         names=names,

@@ -2,9 +2,9 @@
 
 For every scored step and dimension the normalised score is ``(l_ti - base_i) / (thr_i - base_i)``
 with the calibration's median ``base`` and local threshold ``thr``: 0 is typical of the
-(simulation) calibration data, 1 is the alarm threshold. Per body part (legs, waist, arms, imu,
-command, actions; from the dimension names) and per body part and signal kind (``legs/position``,
-``arms/velocity``, ...) the report gives the mean of this over the group's
+(simulation) calibration data, 1 is the alarm threshold. Per declared body part
+(:data:`rapt.channels.BODY_PARTS`: ``left_leg``, ``torso``, ``imu``, ...) and per body part and
+channel role (``left_leg/joint_pos``, ``imu/gyro``, ...) the report gives the mean of this over the group's
 dimensions in consecutive windows of ``window_s`` seconds, the excess NLL over the median in nats,
 and a least-squares trend per hour (only over at least ``min_trend_s``, 5 min, of log: a
 minute of data says nothing about an hour). A group whose last third of windows averages above
@@ -15,8 +15,9 @@ calibrated (or declared) range; a group is also drifting when that fraction in i
 windows exceeds ``range_level``. The report's ``anomalous_fraction`` is the monitor's own
 decision (all gates, persistence included), the same number ``rapt score`` gives.
 
-Groups come from the checkpoint's channel schema when it declares them (a mapping's
-``group:``), else from the dimension names.
+Groups come from the checkpoint's channel schema only (a mapping's ``group:`` and ``kind:``, a
+role map's ``group``, the simulator's schema); a channel without a declared body part is in
+``unknown``, one without a declared role in no role subgroup. Nothing is read from the names.
 """
 
 from __future__ import annotations
@@ -29,26 +30,19 @@ from typing import Any
 import numpy as np
 
 from rapt._text import duration
-from rapt.calibrate.gates import Calibration
 from rapt.checkpoint import Checkpoint
-from rapt.errors import NotFittedError
-from rapt.explain.groups import body_part, signal_kind
 from rapt.monitor.scorer import Scorer
 from rapt.robot_io.resample import Resampled
 
 
 def _groups(ckpt: Checkpoint) -> dict[str, list[int]]:
-    """Body part (declared, else from the name) and body part / role (or signal kind)."""
-    schema = ckpt.channel_schema()
+    """Declared body part (``unknown`` if none) and body part / declared role."""
     groups: dict[str, list[int]] = {}
-    for i, n in enumerate(ckpt.dim_names):
-        spec = schema.channels[i]
-        part = spec.group or body_part(n)
-        kind = spec.role if spec.role != "other" else signal_kind(n)
-        kind = None if kind == "other" else kind
+    for i, spec in enumerate(ckpt.channel_schema().channels):
+        part = spec.body_part
         groups.setdefault(part, []).append(i)
-        if kind:  # finer groups, e.g. legs/position: a drift in a few sensors is not averaged away
-            groups.setdefault(f"{part}/{kind}", []).append(i)
+        if spec.role != "other":  # finer groups: a drift in a few sensors is not averaged away
+            groups.setdefault(f"{part}/{spec.role}", []).append(i)
     return {
         g: idx for g, idx in groups.items() if not ("/" in g and idx == groups[g.split("/")[0]])
     }
@@ -63,9 +57,7 @@ def drift_report(
     min_trend_s: float = 300.0,
 ) -> dict[str, Any]:
     """Windowed per-group drift of ``log`` relative to the checkpoint's calibration."""
-    if ckpt.calibration is None:
-        raise NotFittedError("checkpoint is not calibrated; run 'rapt calibrate' first")
-    cal = Calibration.from_dict(ckpt.calibration)
+    cal = ckpt.require_calibration()
     traces = Scorer(ckpt).score_episodes(log.episodes)
     times, rel, excess, outside, flagged = [], [], [], [], []
     for (scores, obs, valid), ticks in zip(traces, log.tick_ns, strict=True):

@@ -21,6 +21,7 @@ from rapt.errors import DataError
 from rapt.robot_io import mapping as _mapping
 from rapt.robot_io.mapping import Mapping, mapping_from_dict
 from rapt.robot_io.messages import encoder, schema_text, short_name
+from rapt.robots.g1 import JOINT_BODY_PARTS
 from rapt.robots.g1 import JOINTS as G1_JOINTS  # noqa: F401 (re-exported)
 
 """LowState motor slots 0-28 of the 29-DoF G1."""
@@ -68,6 +69,7 @@ def g1_mapping_dict(command: bool = True) -> dict:
                 "group": "command",
             }
         )
+    groups = [JOINT_BODY_PARTS[j] for j in G1_JOINTS]
     obs += [
         {
             "names": "q_{joint}",
@@ -76,6 +78,7 @@ def g1_mapping_dict(command: bool = True) -> dict:
             "index": "0-28",
             "offset": "g1_default_pose",
             "kind": "joint_position",
+            "group": groups,
         },
         {
             "names": "dq_{joint}",
@@ -83,6 +86,7 @@ def g1_mapping_dict(command: bool = True) -> dict:
             "field": "motor_state[:].dq",
             "index": "0-28",
             "kind": "joint_velocity",
+            "group": groups,
         },
         {
             "names": "act_{joint}",
@@ -90,6 +94,7 @@ def g1_mapping_dict(command: bool = True) -> dict:
             "field": "data",
             "lag": 1,
             "kind": "last_action",
+            "group": groups,
         },
     ]
     return {

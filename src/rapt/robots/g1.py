@@ -10,3 +10,12 @@ JOINTS = (
     "right_wrist_pitch", "right_wrist_yaw",
 )  # fmt: skip
 """The 29 joints in policy order (MJCF names add ``_joint``)."""
+
+JOINT_BODY_PARTS: dict[str, str] = dict(
+    [(j, "left_leg") for j in JOINTS[0:6]] + [(j, "right_leg") for j in JOINTS[6:12]]
+    + [(j, "torso") for j in JOINTS[12:15]] + [(j, "left_arm") for j in JOINTS[15:22]]
+    + [(j, "right_arm") for j in JOINTS[22:29]]
+)  # fmt: skip
+"""Joint -> body part (:data:`rapt.channels.BODY_PARTS`), by position in the policy order: slots
+0-5 the left leg, 6-11 the right leg, 12-14 the waist (torso), 15-21 the left arm, 22-28 the
+right arm."""

@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from rapt.robots.g1 import JOINT_BODY_PARTS
 from rapt.sim._math import projected_gravity
 from rapt.sim.scene import DEFAULT_POSE, G1, JOINTS
 
@@ -94,14 +95,6 @@ _COMMAND_RANGE = (-1.0, 1.0)
 """The loco policies' ``command_ranges`` metadata: vx, vy and yaw rate all in [-1, 1]."""
 
 
-def _body_part(joint: str) -> str:
-    side = "left" if joint.startswith("left") else "right" if joint.startswith("right") else ""
-    if "waist" in joint:
-        return "torso"
-    limb = "leg" if any(k in joint for k in ("hip", "knee", "ankle")) else "arm"
-    return f"{side}_{limb}"
-
-
 def channel_schema(task: str, g1: G1 | None = None, gyro_range: float | None = None):
     """The declared :class:`rapt.channels.ChannelSchema` of the monitor observation for ``task``.
 
@@ -132,11 +125,11 @@ def channel_schema(task: str, g1: G1 | None = None, gyro_range: float | None = N
                               lo=_COMMAND_RANGE[0], hi=_COMMAND_RANGE[1],
                               unit="rad/s" if n == "cmd_yaw" else "m/s")
                   for n in COMMAND_NAMES]  # fmt: skip
-    specs += [ChannelSpec(f"q_{j}", "joint_pos", joint=j, group=_body_part(j), unit="rad")
+    specs += [ChannelSpec(f"q_{j}", "joint_pos", joint=j, group=JOINT_BODY_PARTS[j], unit="rad")
               for j in JOINTS]  # fmt: skip
-    specs += [ChannelSpec(f"dq_{j}", "joint_vel", joint=j, group=_body_part(j), unit="rad/s")
+    specs += [ChannelSpec(f"dq_{j}", "joint_vel", joint=j, group=JOINT_BODY_PARTS[j], unit="rad/s")
               for j in JOINTS]  # fmt: skip
-    specs += [ChannelSpec(f"act_{j}", "last_action", joint=j, group=_body_part(j))
+    specs += [ChannelSpec(f"act_{j}", "last_action", joint=j, group=JOINT_BODY_PARTS[j])
               for j in JOINTS]  # fmt: skip
     schema = ChannelSchema(tuple(specs), source=f"sim:g1:{task}")
     # the simulated model's position ranges first (the mjlab model's differ), the URDF's
