@@ -106,7 +106,7 @@ class TestChannelSchemaFromMapping:
                         "topic": "/js",
                         "field": "position",
                         "joints": ["knee", "hip"],
-                        "group": ["leg", "hip"],
+                        "group": ["left_leg", "torso"],
                         "envelope": [-2.0, 2.0],
                         "unit": "rad",
                     },
@@ -136,7 +136,7 @@ class TestChannelSchemaFromMapping:
         sc = m.channel_schema()
         assert [sc[n].role for n in ("q_knee", "tau_hip", "g_x", "w_z")] == [
             "joint_pos", "joint_torque", "gravity", "gyro"]  # fmt: skip
-        assert (sc["q_knee"].group, sc["q_hip"].group, sc["q_knee"].joint) == ("leg", "hip", "knee")
+        assert (sc["q_knee"].group, sc["q_hip"].group, sc["q_knee"].joint) == ("left_leg", "torso", "knee")
         assert (sc["q_knee"].lo, sc["q_hip"].lo, sc["q_hip"].hi) == (-2.0, -1.0, 1.0)
         assert (sc["tau_hip"].lo, sc["tau_hip"].hi, sc["q_knee"].unit) == (None, 80.0, "rad")
         assert sc["w_z"].axis == "z" and sc["w_z"].lo is None
@@ -149,6 +149,7 @@ class TestChannelSchemaFromMapping:
             ({"envelope": [[0, 1]]}, r"1 pairs for 2 names"),
             ({"envelope": "wide"}, r"write \[lo, hi\]"),
             ({"group": ["a"]}, r"a list of 2 \(one per name\)"),
+            ({"group": "legs"}, r"group: 'legs' is not a body part; choose one of left_leg"),
             ({"kind": "torq"}, r"kind='torq'; choose one of"),
             ({"joints": ["a"]}, r"joints lists 1 joints for 2 names"),
             ({"joints": ["a", "b"], "index": [0, 1]}, r"'joints:' .* or 'index:', not both"),

@@ -57,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from rapt.channels import ChannelSchema, ChannelSpec
+from rapt.channels import BODY_PARTS, ChannelSchema, ChannelSpec
 from rapt.errors import ConfigError
 
 CONVERSIONS = ("none", "gravity_from_quat_wxyz", "gravity_from_quat_xyzw")
@@ -300,10 +300,18 @@ def _limits(value: Any, n: int, key: str, where: str) -> list[tuple[float | None
 
 
 def _group(value: Any, n: int, where: str) -> str | list[str] | None:
-    if value is None or isinstance(value, str):
+    if value is None:
         return value
-    if isinstance(value, list) and len(value) == n and all(isinstance(g, str) for g in value):
-        return list(value)
+    if isinstance(value, str) or (
+        isinstance(value, list) and len(value) == n and all(isinstance(g, str) for g in value)
+    ):
+        bad = [g for g in ([value] if isinstance(value, str) else value) if g not in BODY_PARTS]
+        if bad:
+            raise ConfigError(
+                f"{where}.group: {bad[0]!r} is not a body part; choose one of "
+                f"{', '.join(BODY_PARTS)} (docs/core.md, 'Body parts')"
+            )
+        return value if isinstance(value, str) else list(value)
     raise ConfigError(
         f"{where}.group={value!r}; give one body-part name, or a list of {n} (one per name)"
     )
