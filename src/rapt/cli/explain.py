@@ -114,7 +114,7 @@ def register(app: typer.Typer) -> None:
         library: Path = typer.Option(..., "--library", "-l", help="Library directory."),
         split: str = typer.Option(..., help="Split name: train, val, test, dance, shifted, ..."),
         steps: int = typer.Option(16, help="Integration steps of the saliency."),
-        role_map: Path = typer.Option(None, help="JSON {channel: role or {role, joint, axis}} "
+        role_map: Path = typer.Option(None, help="JSON {channel: role or {role, joint, axis, group}} "
                                       "for episodes whose channels carry no declared schema."),
     ) -> None:
         """Evidence features of the detected faulted episodes, one split of a fault library."""
