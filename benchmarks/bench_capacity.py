@@ -69,7 +69,7 @@ def load(data: str, train_min: float, tmp: Path):
 
 def run(variant: str, eps, test, schema, objective: str, max_updates: int) -> dict:
     from rapt.calibrate import GateConfig
-    from rapt.calibrate.per_hour import count_events
+    from rapt.calibrate.alarms import count_events
     from rapt.cli._train_report import heldout_cv
     from rapt.data import Episodes, split_episodes
     from rapt.model import parameter_count, preset

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import os
@@ -43,7 +44,8 @@ class Checkpoint:
     dt: float
     act_norm: Normalizer | None = None
     action_names: list[str] | None = None
-    calibration: dict[str, Any] | None = None
+    calibration: Calibration | None = None
+    """The gates' thresholds and report (``calibration.json``); None until calibrated."""
     history: list[dict[str, Any]] = field(default_factory=list)
     train_config: dict[str, Any] = field(default_factory=dict)
     channels: ChannelSchema | None = None
@@ -60,19 +62,24 @@ class Checkpoint:
             channels.check_names(self.dim_names, where="checkpoint")
         return replace(self, channels=channels)
 
+    def __post_init__(self) -> None:
+        if self.calibration is not None and not isinstance(self.calibration, Calibration):
+            self.calibration = Calibration.from_dict(self.calibration)  # the dict of the file
+
     def with_calibration(self, calibration: Calibration | dict[str, Any]) -> Checkpoint:
+        """A copy with ``calibration`` (its own copy: later changes to the argument stay out)."""
         if isinstance(calibration, Calibration):
-            calibration = calibration.to_dict()
-        return replace(self, calibration=calibration)
+            calibration = copy.deepcopy(calibration)
+        return replace(self, calibration=Calibration.from_dict(calibration))
 
     def require_calibration(self, where: str | os.PathLike | None = None) -> Calibration:
-        """The typed calibration; a :class:`NotFittedError` that says how to calibrate if none."""
+        """The calibration; a :class:`NotFittedError` that says how to calibrate if none."""
         name = where if where is not None else "checkpoint"
         if self.calibration is None:
             raise NotFittedError(
                 f"{name}: checkpoint is not calibrated; run 'rapt calibrate {name} NOMINAL_DATA'"
             )
-        return Calibration.from_dict(self.calibration, where=f"{name}/calibration.json")
+        return self.calibration
 
     # ---------------------------------------------------------------- writing
     def save(self, path: str | os.PathLike) -> Path:
@@ -97,7 +104,9 @@ class Checkpoint:
             (tmp / "config.json").write_text(json.dumps(config, indent=2))
             (tmp / "history.json").write_text(json.dumps(self.history))
             if self.calibration is not None:
-                (tmp / "calibration.json").write_text(json.dumps(self.calibration, indent=2))
+                (tmp / "calibration.json").write_text(
+                    json.dumps(self.calibration.to_dict(), indent=2)
+                )
             if self.channels is not None:
                 self.channels.save(tmp / "channels.json")
             files = {f: _sha256(tmp / f) for f in FILES if (tmp / f).exists()}
@@ -171,6 +180,12 @@ class Checkpoint:
                 channels.check_names(list(config["dim_names"]), where="checkpoint")
             except ConfigError as exc:
                 raise CheckpointError(f"{exc}; re-save the checkpoint with a matching schema") from exc
+        calibration = None
+        if calib_file.exists():
+            try:
+                calibration = Calibration.from_dict(_read_json(calib_file), where=str(calib_file))
+            except ConfigError as exc:
+                raise CheckpointError(f"{exc}; or restore the file from the original checkpoint") from exc
         return Checkpoint(
             model=model,
             weights=tensors,
@@ -181,7 +196,7 @@ class Checkpoint:
             dim_names=list(config["dim_names"]),
             action_names=config.get("action_names"),
             dt=float(config["dt"]),
-            calibration=_read_json(calib_file) if calib_file.exists() else None,
+            calibration=calibration,
             history=_read_json(path / "history.json") if (path / "history.json").exists() else [],
             train_config=config.get("train", {}),
             channels=channels,

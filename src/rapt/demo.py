@@ -62,19 +62,19 @@ def run_demo(out: Path, synthetic: bool = False, quick: bool = False,
     ckpt = train_model(split.train, split.val, model, cfg, out_dir=out / "checkpoint")
     ckpt, cal = calibrate_checkpoint(ckpt, calib, GateConfig(target_per_hour=target_per_hour))
     ckpt.save(out / "checkpoint")
-    for line in calibration_lines(cal.report):
+    for line in calibration_lines(cal):
         console.print(line)
     result = evaluate(ckpt, test)
     console.print(metrics_table(result, f"rapt-monitor on {name}"))
-    dep = result["deployment"]
+    dep, held = result["deployment"], cal.report.held_out
     console.print(
         f"[bold]operating point[/]: promised {target_per_hour:g} false alarms/h "
-        f"(calibration hold-out bound {cal.report.get('per_hour_upper_bound', float('nan')):.2f}/h); "
+        f"(calibration hold-out bound {held.upper_bound if held else float('nan'):.2f}/h); "
         f"seen on the test walks: {dep['false_alarm_events']} in {dep['nominal_hours']:.2f} h of "
-        f"nominal walking (95% bound {dep['false_alarms_per_hour_upper']:.2f}/h), "
+        f"nominal walking ({cal.config.confidence:.0%} bound {dep['false_alarms_per_hour_upper']:.2f}/h), "
         f"{dep['caught_after_onset']:.0%} of faulted walks caught after the onset"
     )
-    (out / "metrics.json").write_text(dump_json({**result, "calibration": cal.report}))
+    (out / "metrics.json").write_text(dump_json({**result, "calibration": cal.report.to_dict()}))
     console.print(f"done in {time.time() - t0:.0f} s; checkpoint {out / 'checkpoint'}, "
                   f"metrics {out / 'metrics.json'}")
     return result

@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("scipy")
 
 from rapt.calibrate import GateConfig, fit_calibration  # noqa: E402
-from rapt.calibrate.per_hour import count_events  # noqa: E402
+from rapt.calibrate.alarms import count_events  # noqa: E402
 
 DT = 0.02
 

@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("scipy")
 
 from rapt.calibrate import GateConfig, fit_calibration  # noqa: E402
-from rapt.calibrate.per_hour import count_events  # noqa: E402
+from rapt.calibrate.alarms import count_events  # noqa: E402
 
 DT, T, D = 0.02, 1000, 4  # 20-s episodes of 4 channels
 NAMES = [f"c{i}" for i in range(D)]

@@ -11,7 +11,8 @@ pytest.importorskip("scipy")
 
 from scipy.stats import genpareto  # noqa: E402
 
-from rapt.calibrate.tail import exposure_needed, fit_tail, poisson_upper  # noqa: E402
+from rapt.calibrate.alarms import exposure_needed, poisson_upper  # noqa: E402
+from rapt.calibrate.tail import fit_tail  # noqa: E402
 
 
 @pytest.mark.parametrize("xi", [-0.2, 0.0, 0.25])

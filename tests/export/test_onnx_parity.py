@@ -32,7 +32,7 @@ def test_export_is_self_contained_with_dynamic_batch_and_contract(exported):
     assert [o.name for o in model.graph.output] == ["mu", "log_var", "h_out"]
     c = read_contract(path)
     assert c["dim_names"] == ckpt.dim_names and c["objective"] == ckpt.model.objective
-    assert c["rate_hz"] == pytest.approx(50.0) and c["calibration"] == ckpt.calibration
+    assert c["rate_hz"] == pytest.approx(50.0) and c["calibration"] == ckpt.calibration.to_dict()
 
 
 def test_streamed_rollouts_agree_across_torch_numpy_and_onnx(exported, test_set, tmp_path):

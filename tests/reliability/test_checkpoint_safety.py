@@ -7,6 +7,7 @@ import json
 import os
 import pickle
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -141,7 +142,7 @@ def test_interrupted_checkpoint_save_keeps_the_old_checkpoint(tiny_ckpt, tmp_pat
         raise _Crash("power cut")
 
     monkeypatch.setattr(safetensors.numpy, "save_file", crash)
-    changed = tiny_ckpt.with_calibration({"broken": True})
+    changed = replace(tiny_ckpt, dt=2 * tiny_ckpt.dt)
     with pytest.raises(_Crash):
         changed.save(path)
     assert {p.name: p.read_bytes() for p in path.iterdir()} == before

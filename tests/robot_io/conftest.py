@@ -9,11 +9,11 @@ import pytest
 
 pytest.importorskip("mcap_ros2")
 
-CLI = "from rapt.cli.main import app; from rapt.cli.robot import register; register(app); app()"
+CLI = "from rapt.cli.main import app; app()"
 
 
 def rapt(*args) -> subprocess.CompletedProcess:
-    """Run the CLI with the robot commands registered, in a subprocess."""
+    """Run the CLI in a subprocess."""
     return subprocess.run(
         [sys.executable, "-c", CLI, *map(str, args)], capture_output=True, text=True, timeout=300
     )

@@ -8,11 +8,12 @@ import math
 import numpy as np
 import pytest
 
+from rapt.calibrate.alarms import poisson_upper
 from rapt.checkpoint import Checkpoint
 from rapt.data.synthetic import generate_oscillators
 from rapt.errors import ConfigError, DataError
 from rapt.monitor.monitor import Monitor
-from rapt.robot_io.calibrate_logs import calibrate_from_logs, load_logs, poisson_upper_bound
+from rapt.robot_io.calibrate_logs import calibrate_from_logs, load_logs, recalibration_config
 from rapt.robot_io.csv_log import write_csv_log
 from rapt.robot_io.drift import drift_report, write_drift
 from rapt.robot_io.score import load_log, score_log
@@ -53,8 +54,8 @@ def test_csv_missing_column_and_blank_cells(osc_ckpt_dir, tmp_path):
 
 def test_poisson_bound_rule_of_three():
     """No event in H hours bounds the rate by -ln(0.05)/H; more events raise the bound."""
-    assert poisson_upper_bound(0, 2.0) == pytest.approx(-math.log(0.05) / 2.0, rel=1e-6)
-    assert poisson_upper_bound(3, 1.0) == pytest.approx(7.754, abs=1e-3)  # chi2(0.95, 8) / 2
+    assert poisson_upper(0, 2.0) == pytest.approx(-math.log(0.05) / 2.0, rel=1e-6)
+    assert poisson_upper(3, 1.0) == pytest.approx(7.754, abs=1e-3)  # chi2(0.95, 8) / 2
 
 
 def test_calibrate_from_logs_reports_alarms_per_hour(osc_ckpt_dir, tmp_path):
@@ -63,19 +64,21 @@ def test_calibrate_from_logs_reports_alarms_per_hour(osc_ckpt_dir, tmp_path):
     eps = generate_oscillators(6, 20.0, seed=23)
     logs = [write_csv_log(eps, tmp_path / f"run{i}.csv", episode=i) for i in range(len(eps))]
     nominal = load_logs(logs, ckpt, None)
-    new, rep = calibrate_from_logs(ckpt, nominal, target_per_hour=1.0, chunk_s=10.0)
-    assert rep["minutes"] == pytest.approx(2.0, abs=0.01) and rep["chunks"] == 12
-    assert rep["false_alarms_per_hour"] == pytest.approx(rep["cv_false_alarms"] / (2 / 60))
-    assert rep["false_alarms_per_hour_upper"] >= poisson_upper_bound(0, 2 / 60) - 1e-9
-    assert "cannot show at most 1 false alarm" in rep["warning"] and "3.0 h" in rep["warning"]
-    assert new.calibration["report"]["deployment"]["cv_false_alarms"] == rep["cv_false_alarms"]
+    cfg = recalibration_config(ckpt, target_per_hour=1.0)[0]
+    new, rep = calibrate_from_logs(ckpt, nominal, cfg, chunk_s=10.0)
+    assert rep.minutes == pytest.approx(2.0, abs=0.01) and rep.chunks == 12
+    assert rep.rate.per_hour == pytest.approx(rep.rate.events / (2 / 60))
+    assert rep.rate.upper_bound >= poisson_upper(0, 2 / 60) - 1e-9
+    assert "cannot show at most 1 false alarm" in rep.warning and "3.0 h" in rep.warning
+    assert new.calibration.report.deployment == rep
     # refitted on the logs, not the old data (a per-hour calibration holds some of them out)
-    assert new.calibration["report"]["source"] == nominal.source
-    assert 0 < new.calibration["report"]["n_steps"] <= nominal.n_steps
+    assert new.calibration.report.source == nominal.source
+    assert 0 < new.calibration.report.n_steps <= nominal.n_steps
     # a lenient target that two minutes can support gives no short-data warning
-    _, rep2 = calibrate_from_logs(ckpt, nominal, target_per_hour=500.0, chunk_s=10.0)
-    assert rep2["hours_needed_for_target"] < 2 / 60
-    assert "cannot show" not in rep2.get("warning", "")
+    lenient = recalibration_config(ckpt, target_per_hour=500.0)[0]
+    _, rep2 = calibrate_from_logs(ckpt, nominal, lenient, chunk_s=10.0)
+    assert rep2.hours_needed < 2 / 60
+    assert "cannot show" not in (rep2.warning or "")
 
 
 def test_faulty_logs_raise_the_alarm_rate(osc_ckpt_dir, tmp_path):
@@ -89,7 +92,7 @@ def test_faulty_logs_raise_the_alarm_rate(osc_ckpt_dir, tmp_path):
     _, r_bad = calibrate_from_logs(
         ckpt, Episodes.concat([nom.select([0, 1, 2]), bad.select([0, 1, 2])]), chunk_s=10.0
     )
-    assert r_bad["cv_false_alarms"] > r_nom["cv_false_alarms"]
+    assert r_bad.rate.events > r_nom.rate.events
 
 
 def test_drift_report_finds_the_drifting_body_part(g1_ckpt_dir, g1_nominal, tmp_path):
@@ -141,7 +144,7 @@ def test_cli_calibrate_logs_drift_and_replay(osc_ckpt_dir, tmp_path):
         tmp_path / "c.json",
     )
     assert r.returncode == 0, r.stderr
-    assert "false alarms per hour" in r.stdout and "warning" in r.stdout
+    assert "per hour cross-validated" in r.stdout and "warning" in r.stdout
     assert json.loads((tmp_path / "c.json").read_text())["chunks"] == 4
     r = rapt("drift", tmp_path / "ck", logs[0], "--out", tmp_path / "d", "--window-s", 5)
     assert r.returncode == 0, r.stderr and (tmp_path / "d" / "drift.json").exists()
@@ -178,9 +181,8 @@ def test_csv_deploy_logs_become_training_episodes(tmp_path):
 
 def test_calibrate_from_logs_keeps_the_existing_gate_config(osc_ckpt_dir, tmp_path):
     """With no config, a recalibration keeps range off and persistence 2/3 from the checkpoint."""
-    from rapt.calibrate.gates import Calibration, GateConfig
+    from rapt.calibrate.gates import GateConfig
     from rapt.monitor.calibrate import calibrate_checkpoint
-    from rapt.robot_io.calibrate_logs import recalibration_config
 
     eps = generate_oscillators(4, 10.0, seed=27)
     ckpt = Checkpoint.load(osc_ckpt_dir)
@@ -188,7 +190,7 @@ def test_calibrate_from_logs_keeps_the_existing_gate_config(osc_ckpt_dir, tmp_pa
     ckpt, _ = calibrate_checkpoint(ckpt, eps, chosen)
     logs = [write_csv_log(eps, tmp_path / f"r{i}.csv", episode=i) for i in range(2)]
     new, _ = calibrate_from_logs(ckpt, load_logs(logs, ckpt, None), chunk_s=5.0)
-    assert Calibration.from_dict(new.calibration).config == chosen
+    assert new.calibration.config == chosen
     cfg, changed = recalibration_config(ckpt, k_local=7.0, use_range=None)
     assert (cfg.k_local, cfg.use_range, changed) == (7.0, False, ["k_local"])
     with pytest.raises(ConfigError, match=r"gate option\(s\) \['k_lokal'\]"):

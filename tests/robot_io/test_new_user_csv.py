@@ -248,7 +248,7 @@ def test_calibrate_from_logs_takes_the_chunk_length_its_error_suggests(osc_ckpt_
     r = cli("calibrate", ck, log, "--from-logs", "--mode", "envelope", "--chunk-s", 2)
     assert r.returncode == 0, r.out
     assert "calibrated on 6 s of nominal logs" in r.out
-    assert Checkpoint.load(ck).calibration["report"]["deployment"]["chunk_s"] == 2.0
+    assert Checkpoint.load(ck).calibration.report.deployment.chunk_s == 2.0
     r = cli("calibrate", ck, tmp_path / "eps.npz", "--chunk-s", 2)
     assert r.returncode == 2 and "--from-logs" in r.out
 
@@ -367,7 +367,7 @@ def test_drift_reports_the_scored_length_not_the_whole_log(osc_ckpt_dir, tmp_pat
     ckpt = Checkpoint.load(osc_ckpt_dir)
     log = write_csv_log(generate_oscillators(1, 12.0, seed=9), tmp_path / "log.csv")
     rep = drift_report(ckpt, load_log(log, ckpt, None, start_s=4.0), window_s=2.0)
-    warm = ckpt.calibration["config"]["warmup_steps"] * 0.02
+    warm = ckpt.calibration.config.warmup_steps * 0.02
     assert rep["scored_s"] == pytest.approx(8.0 - warm, abs=0.021)
     assert rep["first_s"] == pytest.approx(4.0 + warm, abs=0.021)
     assert "no trend per hour: 7.9 s of scored log" in rep["trend_note"]

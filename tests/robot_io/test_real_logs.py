@@ -232,8 +232,8 @@ def test_calibrate_logs_keeps_the_gate_settings_it_is_not_given(jackal_ckpt, jac
 
 
 def test_calibrate_from_logs_applies_every_gate_option(jackal_trained, jackal_yaml, tmp_path):
-    """'calibrate --from-logs --no-range --persistence 3/5 --warmup 7 --latch' stores all of them."""
-    from rapt.calibrate.gates import Calibration
+    """'calibrate --from-logs --no-range --persistence 3/5 --warmup 7 --latch' stores all of them;
+    a recalibration without options keeps them."""
     from rapt.checkpoint import Checkpoint
 
     out = tmp_path / "ck"
@@ -243,11 +243,14 @@ def test_calibrate_from_logs_applies_every_gate_option(jackal_trained, jackal_ya
         "--k-local", 6, "--out", out,
     )  # fmt: skip
     assert r.returncode == 0, r.stdout + r.stderr
-    cfg = Calibration.from_dict(Checkpoint.load(out).calibration).config
+    cfg = Checkpoint.load(out).calibration.config
     assert (cfg.use_range, cfg.persistence_k, cfg.persistence_n, cfg.warmup_steps, cfg.latch,
             cfg.k_local, cfg.mode) == (False, 3, 5, 7, True, 6.0, "envelope")  # fmt: skip
-    r = cli("calibrate", jackal_trained[0], JACKAL, "-m", jackal_yaml, "--out", tmp_path / "x")
-    assert r.returncode != 0 and "--from-logs" in r.stdout + r.stderr
+    # a log is found from its file type: --from-logs is optional, the gates set above are kept
+    r = cli("calibrate", out, JACKAL, "-m", jackal_yaml, "--end", 40, "--out", tmp_path / "x")
+    assert r.returncode == 0, r.stdout + r.stderr
+    again = Checkpoint.load(tmp_path / "x").calibration
+    assert again.config == cfg and again.report.deployment is not None
 
 
 def test_score_drift_and_monitor_on_the_whole_log(jackal_ckpt, jackal_yaml, tmp_path):

@@ -20,7 +20,6 @@ width on each side, since minutes of data visit less of the range); declared lim
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 
@@ -44,7 +43,7 @@ def _affine(dep: np.ndarray, sim_q: tuple[np.ndarray, np.ndarray]) -> tuple[np.n
 
 def adapt_calibration(calib: Calibration, traces: list[Trace], dt: float = 0.02) -> Calibration:
     """The simulation ``calib`` adapted to deployment nominal ``traces`` (scored by the same model)."""
-    rep = calib.report
+    rep = calib.report.fit
     if "score_q50" not in rep or "score_qhi" not in rep:
         raise NotFittedError(
             "this calibration has no score quantiles to adapt from; calibrate it in per_hour mode "
@@ -66,8 +65,7 @@ def adapt_calibration(calib: Calibration, traces: list[Trace], dt: float = 0.02)
     d_lo, d_hi = range_bounds(obs, margin, cfg.range_min_width)
     lo = np.where(declared, calib.range_lo, np.minimum(calib.range_lo, d_lo))
     hi = np.where(declared, calib.range_hi, np.maximum(calib.range_hi, d_hi))
-    report: dict[str, Any] = dict(rep)
-    report["adaptation"] = {
+    adaptation = {
         "steps": int(scores.shape[0]),
         "minutes": float(sum(len(t[0]) for t in traces) * dt / 60.0),
         "inflation": c.tolist(),
@@ -77,10 +75,8 @@ def adapt_calibration(calib: Calibration, traces: list[Trace], dt: float = 0.02)
         "inflated_dims": int((c > 1.0 + 1e-9).sum()),
         "max_inflation": float(c.max()),
     }
-    for k in ("achieved_per_hour", "per_hour_upper_bound", "holdout_hours", "holdout_alarm_events",
-              "holdout_episodes", "holdout_alarm_episodes", "holdout_events_by_gate",
-              "tail_validation"):  # fmt: skip
-        report.pop(k, None)  # they described the simulation hold-out
+    # the held-out figures described the simulation hold-out
+    report = calib.report.with_(adaptation=adaptation, held_out=None, tail_check=None)
     return replace(calib, local_base=base, local_thr=thr, global_base=g_base, global_thr=g_thr,
                    range_lo=lo, range_hi=hi, report=report)  # fmt: skip
 

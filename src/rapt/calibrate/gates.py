@@ -26,26 +26,40 @@ Each gate's risk is 0 at the calibration median (or range centre) and 1.0 at its
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Literal
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any, Literal, get_args
 
 import numpy as np
 
+from rapt.calibrate.alarms import GATES
+from rapt.calibrate.report import CalibrationReport, EpisodeFalseAlarms
 from rapt.calibrate.rule import RuleParams, RuleState, decide
 from rapt.calibrate.stats import binomial_upper_bound
 from rapt.errors import ConfigError, DataError, NotFittedError
 
-GATES = ("local", "global", "range", "cusum")
 _STREAM_BATCH = 256
 """Episodes streamed together by :meth:`Calibration.stream`."""
-MODES = ("per_hour", "envelope", "target_far")
+Mode = Literal["per_hour", "envelope", "target_far"]
+MODES = get_args(Mode)
+"""The ways to set the operating point (module docstring)."""
+RangeUndeclared = Literal["auto", "on", "off"]
+
+
+def parse_persistence(text: str) -> tuple[int, int]:
+    """``"K/N"`` (alarm when K of the last N steps are beyond the boundary) as ``(k, n)``."""
+    try:
+        k, n = (int(x) for x in str(text).split("/"))
+    except ValueError:
+        raise ConfigError(f"persistence {text!r}; write K/N, e.g. 3/5 (1/1 is off)") from None
+    return k, n
 
 
 @dataclass(frozen=True)
 class GateConfig:
     """How thresholds are set from nominal data."""
 
-    mode: Literal["per_hour", "envelope", "target_far"] = "per_hour"
+    mode: Mode = "per_hour"
     """``per_hour``: thresholds from tail models for a target false-alarm rate per hour.
     ``envelope``: the paper's max + k sigma rule. ``target_far``: the envelope scaled so that a
     target fraction of held-out nominal episodes raises an alarm."""
@@ -83,7 +97,7 @@ class GateConfig:
     """Fraction of a declared envelope's width added on both sides (sensor noise, limit compliance)."""
     range_share: float = 0.2
     """``per_hour`` mode: fraction of the per-hour budget given to the observed-range gate."""
-    range_undeclared: Literal["auto", "on", "off"] = "auto"
+    range_undeclared: RangeUndeclared = "auto"
     """``per_hour`` mode: the range gate on channels without a declared envelope, whose bounds
     come from the observed values. ``auto``: kept on a channel only where bounds fitted on 1/11
     of the calibration episodes never cross on the other 10/11 (a deployment ten times longer
@@ -120,8 +134,10 @@ class GateConfig:
                 f"cusum_share={self.cusum_share}, range_share={self.range_share}; each in (0, 1) "
                 "and together below 1 (the rest goes to the single-step model gates)"
             )
-        if self.range_undeclared not in ("auto", "on", "off"):
-            raise ConfigError(f"range_undeclared={self.range_undeclared!r}; choose auto, on or off")
+        if self.range_undeclared not in get_args(RangeUndeclared):
+            *rest, last = get_args(RangeUndeclared)
+            raise ConfigError(f"range_undeclared={self.range_undeclared!r}; choose "
+                              f"{', '.join(rest)} or {last}")  # fmt: skip
         if self.declared_margin < 0:
             raise ConfigError(f"declared_margin={self.declared_margin}; must be >= 0")
         if not 0.0 < self.tail_p < 0.01:
@@ -150,6 +166,29 @@ class GateConfig:
         return GateConfig(**d)
 
 
+def updated_config(base: GateConfig | None, **given: Any) -> tuple[GateConfig, list[str]]:
+    """``base`` (None: the defaults) with only the settings given (not None) replaced.
+
+    A recalibration never resets a setting chosen earlier (range off, persistence, ...). Returns
+    the config and the names of the settings changed.
+    """
+    base = base if base is not None else GateConfig()
+    known = {f.name for f in fields(base)}
+    changes = {k: v for k, v in given.items() if v is not None}
+    unknown = sorted(set(changes) - known)
+    if unknown:  # an option this GateConfig cannot take would be dropped silently
+        raise ConfigError(
+            f"gate option(s) {unknown} are not gate settings here; known: {sorted(known)}"
+        )
+    cfg = replace(base, **changes)
+    if "target_far" in changes and cfg.mode != "target_far":
+        raise ConfigError(
+            f"--target-far {changes['target_far']:g} only acts in target_far mode and the gates "
+            f"are in {cfg.mode} mode; add --mode target_far or leave --target-far out"
+        )
+    return cfg, sorted(changes)
+
+
 @dataclass
 class Calibration:
     """Fitted thresholds. Arrays are (D,) float64; JSON-serialisable via :meth:`to_dict`."""
@@ -164,7 +203,8 @@ class Calibration:
     range_hi: np.ndarray
     risk_scale: float = 1.0
     """Scale of the model gates' risk (``per_hour`` and ``target_far`` modes)."""
-    report: dict[str, Any] = field(default_factory=dict)
+    report: CalibrationReport = field(default_factory=CalibrationReport)
+    """What the fit found (:class:`rapt.calibrate.report.CalibrationReport`)."""
     staleness: dict[str, Any] | None = None
     """Longest nominal unchanged run per channel (:class:`rapt.monitor.staleness.StalenessGuard`)."""
     range_scale: float | None = None
@@ -174,6 +214,10 @@ class Calibration:
     """(D+1,) CUSUM allowance per channel and for the global channel; None: no CUSUM gate."""
     cusum_h: np.ndarray | float = math.inf
     """(D+1,) CUSUM decision interval per channel, global last (inf: no CUSUM gate)."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.report, CalibrationReport):  # the flat dict of calibration.json
+            self.report = CalibrationReport.from_dict(self.report)
 
     # ------------------------------------------------------------------ the rule's parameters
     def rule(self) -> RuleParams:
@@ -226,8 +270,6 @@ class Calibration:
                     for r in self.stream(traces[i : i + _STREAM_BATCH], latch, cusum_sums)]  # fmt: skip
         p = self.rule()
         if not latch and p.latch:
-            from dataclasses import replace
-
             p = replace(p, latch=False)
         n_ep, d = len(traces), p.dim
         lengths = np.array([t[0].shape[0] for t in traces])
@@ -273,15 +315,22 @@ class Calibration:
             "cusum_ref": None if self.cusum_ref is None else self.cusum_ref.tolist(),
             "cusum_h": (np.asarray(self.cusum_h, float).tolist()
                         if np.isfinite(np.asarray(self.cusum_h, float)).all() else None),
-            "report": self.report,
+            "report": self.report.to_dict(),
             "staleness": self.staleness,
         }
 
     @staticmethod
-    def from_dict(d: dict[str, Any] | None, where: str = "calibration.json") -> Calibration:
-        """Rebuild from :meth:`to_dict`'s output (older files without the newer keys load too)."""
+    def from_dict(d: Calibration | Mapping[str, Any] | None,
+                  where: str = "calibration.json") -> Calibration:  # fmt: skip
+        """Rebuild from :meth:`to_dict`'s output (older files without the newer keys load too);
+        a :class:`Calibration` is returned as it is."""
+        if isinstance(d, Calibration):
+            return d
         if d is None:
             raise NotFittedError(f"{where}: the checkpoint is not calibrated; run 'rapt calibrate'")
+        if not isinstance(d, Mapping):
+            raise ConfigError(f"{where}: expected a JSON object, got {type(d).__name__}; "
+                              "re-run 'rapt calibrate'")  # fmt: skip
         known = {f.name for f in fields(Calibration)}
         unknown = sorted(set(d) - known)
         if unknown:
@@ -298,7 +347,7 @@ class Calibration:
                 range_lo=arr("range_lo"),
                 range_hi=arr("range_hi"),
                 risk_scale=float(d.get("risk_scale", 1.0)),
-                report=dict(d.get("report", {})),
+                report=CalibrationReport.from_dict(d.get("report") or {}),
                 staleness=d.get("staleness"),
                 range_scale=None if d.get("range_scale") is None else float(d["range_scale"]),
                 cusum_ref=None if d.get("cusum_ref") is None else arr("cusum_ref"),
@@ -306,6 +355,8 @@ class Calibration:
             )
         except KeyError as exc:
             raise ConfigError(f"{where}: missing key {exc}; re-run 'rapt calibrate'") from exc
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{where}: malformed calibration ({exc}); re-run 'rapt calibrate'") from exc
 
 
 def persistent(risk: np.ndarray, k: int, n: int) -> np.ndarray:
@@ -420,16 +471,14 @@ def fit_calibration(
         range_lo=range_lo,
         range_hi=range_hi,
     )
-    calib.report = {
-        "mode": cfg.mode,
-        "n_episodes": len(traces),
-        "n_steps": int(scores.shape[0]),
+    calib.report = CalibrationReport(mode=cfg.mode, n_episodes=len(traces),
+                                     n_steps=int(scores.shape[0]), fit={
         "tau_max": tau.tolist(),
         "sigma": sigma.tolist(),
         "tau_global": g_tau,
         "sigma_global": g_sigma,
         "range_declared": int(declared_mask(envelope, len(dim_names)).sum()),
-    }
+    })  # fmt: skip
     if cfg.mode == "target_far":
         pool = holdout if holdout else traces
         peaks = np.sort([r["risk"].max() for r in calib.stream(pool)])[::-1]
@@ -438,25 +487,20 @@ def fit_calibration(
         scale = float(max(peaks[min(allowed, n - 1)], 1e-6))
         calib.risk_scale = scale
         alarms = int((peaks / scale > 1.0).sum())
-        calib.report.update(_far_report(alarms, n, cfg, holdout_given=bool(holdout)))
+        calib.report = _far_report(calib.report, alarms, n, cfg, holdout_given=bool(holdout))
     return calib
 
 
-def _far_report(alarms: int, n: int, cfg: GateConfig, holdout_given: bool) -> dict[str, Any]:
-    upper = binomial_upper_bound(alarms, n, cfg.confidence)
-    out: dict[str, Any] = {
-        "target_far": cfg.target_far,
-        "far_episodes": n,
-        "far_alarms": alarms,
-        "achieved_far": alarms / n,
-        "far_upper_bound": upper,
-        "far_confidence": cfg.confidence,
-        "far_chosen_on": "holdout" if holdout_given else "calibration (optimistic)",
-    }
+def _far_report(rep: CalibrationReport, alarms: int, n: int, cfg: GateConfig,
+                holdout_given: bool) -> CalibrationReport:  # fmt: skip
+    far = EpisodeFalseAlarms(cfg.target_far, n, alarms,
+                             binomial_upper_bound(alarms, n, cfg.confidence), cfg.confidence,
+                             "holdout" if holdout_given else "calibration (optimistic)")  # fmt: skip
     needed = int(np.ceil(np.log(1 - cfg.confidence) / np.log(1 - cfg.target_far)))
+    warning = None
     if n < needed:
-        out["warning"] = (
+        warning = (
             f"{n} held-out nominal episodes cannot show a false-alarm rate of {cfg.target_far:g} "
             f"at {cfg.confidence:.0%} confidence; that needs at least {needed} episodes"
         )
-    return out
+    return rep.with_(far=far, warning=warning or rep.warning)

@@ -29,12 +29,14 @@ never inside the observed range and its margin), scaled by the range gate's own 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from rapt._text import duration
+from rapt.calibrate.alarms import count_alarms, count_events, exposure_needed, gap_steps
 from rapt.calibrate.gates import (
     Calibration,
     GateConfig,
@@ -43,7 +45,8 @@ from rapt.calibrate.gates import (
     declared_mask,
     range_bounds,
 )
-from rapt.calibrate.tail import exposure_needed, fit_tail, poisson_upper
+from rapt.calibrate.report import CalibrationReport, TailCheck
+from rapt.calibrate.tail import TailFit, fit_tail
 from rapt.errors import DataError
 
 UPPER_Q = 0.999
@@ -156,11 +159,7 @@ def fit_per_hour(
         else:
             notes += [f"CUSUM: {n}" for n in c_note]
             calib.cusum_h = max(h, 1.0) * unit
-    calib.report = {
-        "mode": "per_hour",
-        "target_per_hour": cfg.target_per_hour,
-        "n_episodes": len(traces),
-        "n_steps": int(scores.shape[0]),
+    fit = {
         "calibration_hours": hours,
         "skipped_non_finite_episodes": skipped,
         "tail_p": cfg.tail_p,
@@ -189,61 +188,38 @@ def fit_per_hour(
         "range_gate": bool(cfg.use_range),
         "range_support": None if support is None else {
             k: v for k, v in support.items() if k != "ok"},
-        "hours_needed": exposure_needed(cfg.target_per_hour, cfg.confidence),
-        "notes": notes,
     }
-    notes += _range_notes(calib.report, cfg, list(dim_names))
-    if hours < 0.02 / cfg.target_per_hour:
-        calib.report["warning"] = _too_short(hours, cfg)
+    notes += _range_notes(fit, cfg, list(dim_names))
+    calib.report = CalibrationReport(
+        mode="per_hour", n_episodes=len(traces), n_steps=int(scores.shape[0]),
+        target_per_hour=cfg.target_per_hour,
+        hours_needed=exposure_needed(cfg.target_per_hour, cfg.confidence), notes=tuple(notes),
+        warning=_too_short(hours, cfg) if hours < 0.02 / cfg.target_per_hour else None, fit=fit,
+    )  # fmt: skip
     if holdout:
         holdout, h_skipped = _finite_traces(holdout)
-        calib.report["skipped_non_finite_episodes"] += h_skipped
-        calib.report.update(validate(calib, holdout, dt))
+        fit["skipped_non_finite_episodes"] += h_skipped
+        calib.report = validate(calib, holdout, dt)
     return calib
 
 
-def validate(calib: Calibration, traces: list[Trace], dt: float) -> dict[str, Any]:
-    """Alarm events per hour on held-out nominal ``traces`` with the Poisson upper bound, and
-    the tail model's predicted against observed block exceedances."""
+def validate(calib: Calibration, traces: list[Trace], dt: float) -> CalibrationReport:
+    """``calib``'s report with the alarm events per hour on held-out nominal ``traces`` (and
+    their Poisson upper bound), and the tail model's predicted against observed block
+    exceedances."""
     cfg = calib.config
-    streams = calib.stream(traces)
-    hours = sum(len(r["risk"]) for r in streams) * dt / 3600.0
-    gap = max(1, int(round(cfg.event_gap_s / dt)))
-    events = sum(count_events(r["risk"] > 1.0, gap) for r in streams)
-    by_gate: dict[str, int] = {}
-    for r in streams:
-        for start in event_starts(r["risk"] > 1.0, gap):
-            gate = max(("local", "global", "range", "cusum"), key=lambda g: r[g][start])
-            by_gate[gate] = by_gate.get(gate, 0) + 1
-    out: dict[str, Any] = {
-        "holdout_episodes": len(traces),
-        "holdout_hours": hours,
-        "holdout_alarm_events": int(events),
-        "holdout_alarm_episodes": int(sum(bool((r["risk"] > 1.0).any()) for r in streams)),
-        "achieved_per_hour": events / hours if hours > 0 else math.nan,
-        "per_hour_upper_bound": poisson_upper(events, hours, cfg.confidence),
-        "per_hour_confidence": cfg.confidence,
-        "holdout_events_by_gate": by_gate,
-    }
-    fit = calib.report.get("single_step_tail")
+    held = count_alarms(calib.stream(traces), dt, cfg.event_gap_s, cfg.confidence)
+    checks = None
+    fit = calib.report.fit.get("single_step_tail")
     if fit and fit.get("fallback") is None and calib.risk_scale > 0:
         block = max(1, int(round(cfg.block_s / dt)))
         maxima = np.concatenate([_block_maxima(x, block) for x in _single(calib, traces)])
         blocks_per_hour = 3600.0 / (block * dt)
-        rows = []
-        from rapt.calibrate.tail import TailFit
-
         tf = TailFit(**fit)
-        for level in VALIDATION_LEVELS:
-            x = tf.quantile(level / blocks_per_hour)
-            rows.append({
-                "per_hour": level,
-                "threshold": x,
-                "predicted": level * hours,
-                "observed": int((maxima > x).sum()),
-            })  # fmt: skip
-        out["tail_validation"] = rows
-    return out
+        levels = [(level, tf.quantile(level / blocks_per_hour)) for level in VALIDATION_LEVELS]
+        checks = tuple(TailCheck(level, x, level * held.hours, int((maxima > x).sum()))
+                       for level, x in levels)  # fmt: skip
+    return calib.report.with_(held_out=held, tail_check=checks)
 
 
 _FAR = 1e300
@@ -306,7 +282,7 @@ def _range_support(traces: list[Trace], skip: np.ndarray, cfg: GateConfig,
         pieces = [np.array_split(o, k) for o in obs]
         folds = [[p[f] for p in pieces if len(p[f])] for f in range(k)]
     d = obs[0].shape[1]
-    gap = max(1, int(round(cfg.event_gap_s / dt)))
+    gap = gap_steps(cfg.event_gap_s, dt)
     events, steps = np.zeros(d, int), 0
     watched = np.flatnonzero(~skip)
     for f in range(k):
@@ -329,7 +305,7 @@ def _range_support(traces: list[Trace], skip: np.ndarray, cfg: GateConfig,
             "allowed": allowed, "ratio": SUPPORT_RATIO}  # fmt: skip
 
 
-def _range_notes(rep: dict[str, Any], cfg: GateConfig, dim_names: list[str]) -> list[str]:
+def _range_notes(rep: Mapping[str, Any], cfg: GateConfig, dim_names: list[str]) -> list[str]:
     """What the range gate rests on, in the report's words."""
     if not cfg.use_range:
         return []
@@ -417,22 +393,6 @@ def _persist(x: np.ndarray, cfg: GateConfig) -> np.ndarray:
     return persistent(x, cfg.persistence_k, cfg.persistence_n)
 
 
-def event_starts(alarm: np.ndarray, gap: int) -> list[int]:
-    """Start steps of alarm events: runs of alarms, merged when fewer than ``gap`` steps apart."""
-    idx = np.flatnonzero(alarm)
-    if idx.size == 0:
-        return []
-    starts = [int(idx[0])]
-    for prev, cur in zip(idx[:-1], idx[1:]):
-        if cur - prev > gap:
-            starts.append(int(cur))
-    return starts
-
-
-def count_events(alarm: np.ndarray, gap: int) -> int:
-    return len(event_starts(alarm, gap))
-
-
 def _finite_traces(traces: list[Trace]) -> tuple[list[Trace], int]:
     """Drop episodes whose scored steps or observations are not finite (counted, not fatal)."""
     keep = [t for t in traces if np.isfinite(t[0][t[2]]).all() and np.isfinite(t[1]).all()]
@@ -449,4 +409,4 @@ def _too_short(hours: float, cfg: GateConfig) -> str:
     )
 
 
-__all__ = ["count_events", "event_starts", "fit_per_hour", "validate"]
+__all__ = ["fit_per_hour", "validate"]

@@ -116,18 +116,4 @@ def fit_tail(x: np.ndarray, q: float = 0.98, min_excess: int = MIN_EXCESSES,
     return TailFit(u, zeta, xi, float(sigma), n, int(exc.size), None, x_max)
 
 
-def poisson_upper(count: int, exposure: float, confidence: float = 0.95) -> float:
-    """Exact upper confidence bound on a Poisson rate: ``count`` events in ``exposure`` units."""
-    from scipy.stats import chi2
-
-    if exposure <= 0:
-        return math.inf
-    return float(chi2.ppf(confidence, 2 * (count + 1)) / 2.0 / exposure)
-
-
-def exposure_needed(rate: float, confidence: float = 0.95) -> float:
-    """Exposure (same unit as 1/rate) with no event that shows ``rate`` at ``confidence``."""
-    return -math.log(1.0 - confidence) / rate
-
-
-__all__ = ["TailFit", "exposure_needed", "fit_tail", "poisson_upper"]
+__all__ = ["TailFit", "fit_tail"]

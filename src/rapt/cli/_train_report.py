@@ -10,7 +10,6 @@ calibration split is too small to hold out a part of its own.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -34,9 +33,8 @@ def _pieces(held: Episodes, chunk_s: float, min_steps: int) -> Episodes:
 def heldout_cv(ckpt: Checkpoint, held: Episodes, gate_cfg, chunk_s: float = 10.0,
                confidence: float = 0.95) -> dict[str, Any]:  # fmt: skip
     """Two-fold cross-validated alarm events per hour, with the upper bound, over ``held``."""
+    from rapt.calibrate.alarms import count_alarms
     from rapt.calibrate.gates import fit_calibration
-    from rapt.calibrate.per_hour import count_events, event_starts
-    from rapt.calibrate.tail import poisson_upper
     from rapt.monitor.scorer import Scorer
 
     chunks = _pieces(held, chunk_s, gate_cfg.warmup_steps + 2)
@@ -52,8 +50,7 @@ def heldout_cv(ckpt: Checkpoint, held: Episodes, gate_cfg, chunk_s: float = 10.0
     envelope = schema.envelope()
     exogenous = np.isin(np.arange(len(ckpt.dim_names)), schema.indices("command"))
     folds = [list(range(0, len(traces), 2)), list(range(1, len(traces), 2))]
-    gap = max(1, int(round(gate_cfg.event_gap_s / held.dt)))
-    events, steps, flagged, by_gate = 0, 0, 0, {}
+    rate, flagged, steps = None, 0, 0
     import warnings
 
     for fit_idx, test_idx in (folds, folds[::-1]):
@@ -61,22 +58,18 @@ def heldout_cv(ckpt: Checkpoint, held: Episodes, gate_cfg, chunk_s: float = 10.0
             warnings.simplefilter("ignore")
             cal = fit_calibration([traces[i] for i in fit_idx], ckpt.dim_names, gate_cfg,
                                   envelope=envelope, dt=held.dt, exogenous=exogenous)  # fmt: skip
-        for r in cal.stream([traces[i] for i in test_idx]):
-            alarm = r["risk"] > 1.0
-            events += count_events(alarm, gap)
-            flagged += int(alarm.sum())
-            steps += alarm.size
-            for s in event_starts(alarm, gap):
-                g = max(("local", "global", "range", "cusum"), key=lambda k: r[k][s])
-                by_gate[g] = by_gate.get(g, 0) + 1
-    hours = steps * held.dt / 3600.0
+        streams = cal.stream([traces[i] for i in test_idx])
+        fold = count_alarms(streams, held.dt, gate_cfg.event_gap_s, confidence)
+        rate = fold if rate is None else rate + fold
+        flagged += sum(int((r["risk"] > 1.0).sum()) for r in streams)
+        steps += sum(r["risk"].size for r in streams)
     rep.update({
-        "events": events,
-        "hours": hours,
-        "per_hour": events / hours if hours > 0 else math.nan,
-        "per_hour_upper": poisson_upper(events, hours, confidence),
+        "events": rate.events,
+        "hours": rate.hours,
+        "per_hour": rate.per_hour,
+        "per_hour_upper": rate.upper_bound,
         "anomalous_step_share": flagged / max(steps, 1),
-        "events_by_gate": by_gate,
+        "events_by_gate": rate.events_by_gate,
     })  # fmt: skip
     return rep
 

@@ -9,22 +9,20 @@ from pathlib import Path
 
 import typer
 
-from rapt.cli._common import console, friendly
+from rapt.cli._common import Commands, console
 
-bench_app = typer.Typer(
-    no_args_is_help=False, add_completion=False,
+bench_app = Commands(
+    no_args_is_help=False,
     help="Collect, train, calibrate and evaluate every detector; write results.json, results.md, "
     "report.html. 'rapt bench report RESULTS.json' re-renders the report of a saved run.",
 )  # fmt: skip
 
 
-def register(app: typer.Typer) -> None:
-    app.add_typer(bench_app, name="bench")
-    app.command("ablate")(ablate)
+commands = Commands()
+"""'rapt ablate', added to the top level by :mod:`rapt.cli.main` (``bench_app`` is 'rapt bench')."""
 
 
 @bench_app.callback(invoke_without_command=True)
-@friendly
 def bench(
     ctx: typer.Context,
     task: str = typer.Option("velocity", help="G1 task: velocity or dance."),
@@ -91,7 +89,6 @@ def bench(
 
 
 @bench_app.command("report")
-@friendly
 def report(
     results: Path = typer.Argument(..., help="results.json written by 'rapt bench'."),
     out: Path = typer.Option(None, "--out", "-o", help="Output directory (default: the results file's)."),
@@ -110,7 +107,7 @@ def report(
         console.print(f"{kind}: {path}")
 
 
-@friendly
+@commands.command("ablate")
 def ablate(
     task: str = typer.Option("velocity", help="G1 task: velocity or dance."),
     out: Path = typer.Option(Path("runs/ablate"), "--out", "-o", help="Output directory (data cached in OUT/data)."),
@@ -134,7 +131,6 @@ def ablate(
 
 
 @bench_app.command("false-alarms")
-@friendly
 def false_alarms(
     out: Path = typer.Option(Path("runs/false-alarms"), "--out", "-o",
                              help="Output directory (data cached in OUT/data)."),

@@ -1,8 +1,8 @@
-"""Robot log commands: score, calibrate-logs, drift, monitor --replay, export-mcap, robot-mapping.
+"""Robot log commands: score, drift, monitor --replay, export-mcap, robot-mapping.
 
-``rapt train LOG... --mapping M`` and ``rapt calibrate --from-logs`` use the helpers here.
+``rapt train LOG... --mapping M`` and ``rapt calibrate`` on logs use the helpers here.
 
-Registered on the top-level app by :func:`register`; every command imports its stack lazily, so
+Every command imports its stack lazily, so
 ``rapt --help`` works without the robot extra.
 """
 
@@ -13,7 +13,10 @@ from pathlib import Path
 import typer
 
 from rapt._text import duration
-from rapt.cli._common import console, dump_json, friendly
+from rapt.cli._common import Commands, console, dump_json
+
+commands = Commands()
+"""The robot-log commands, added to the top level by :mod:`rapt.cli.main`."""
 
 MAPPING_HELP = (
     "Mapping YAML from topics/fields to the named vectors, or 'g1' (built-in Unitree G1 LowState)."
@@ -91,6 +94,7 @@ def print_log_report(res, console=console) -> None:
         console.print(f"  {escape(note)}")
 
 
+@commands.command("score")
 def score(
     checkpoint: Path = typer.Argument(..., help="Calibrated checkpoint directory."),
     log: Path = typer.Argument(..., help="MCAP, ROS 2 bag (.db3/dir), ROS 1 .bag or CSV log."),
@@ -158,163 +162,7 @@ def event_line(e: dict, clock_ns: int | None = None) -> str:
     )
 
 
-def _persistence(text: str) -> tuple[int, int]:
-    from rapt.errors import ConfigError
-
-    try:
-        k, n = (int(x) for x in text.split("/"))
-    except ValueError:
-        raise ConfigError(f"--persistence {text!r}; write K/N, e.g. 3/5 (1/1 is off)") from None
-    return k, n
-
-
-def recalibration_config(ckpt, **given):
-    """The checkpoint's gate configuration with only the options given (not None) replaced;
-    ``persistence`` is the command line's "K/N"."""
-    from rapt.robot_io.calibrate_logs import recalibration_config as keep_existing
-
-    text = given.pop("persistence", None)
-    if text is not None:
-        given["persistence_k"], given["persistence_n"] = _persistence(text)
-    return keep_existing(ckpt, **given)
-
-
-def describe_gates(cfg) -> str:
-    """The gate settings a user can choose, in one line."""
-    from dataclasses import asdict
-
-    c = asdict(cfg)
-    onoff = lambda k: "on" if c[k] else "off"  # noqa: E731
-    parts = [f"mode {c['mode']}"]
-    if c["mode"] == "per_hour" and "target_per_hour" in c:
-        parts.append(f"target {c['target_per_hour']:g}/h")
-    parts += [
-        f"k_local {c['k_local']:g}",
-        f"k_global {c['k_global']:g}",
-        f"range {onoff('use_range')}",
-    ]
-    if "use_cusum" in c and c["mode"] == "per_hour":
-        parts.append(f"cusum {onoff('use_cusum')}")
-    parts += [
-        f"warmup {c['warmup_steps']}",
-        f"persistence {c['persistence_k']}/{c['persistence_n']}",
-        f"latch {onoff('latch')}",
-    ]
-    return ", ".join(parts)
-
-
-def run_calibrate_logs(
-    checkpoint: Path,
-    logs: list[Path],
-    mapping: str | None,
-    cfg,
-    target_per_hour: float | None = None,
-    confidence: float = 0.95,
-    chunk_s: float = 10.0,
-    max_gap_ms: float | None = None,
-    out: Path | None = None,
-    json_out: Path | None = None,
-    start: float | None = None,
-    end: float | None = None,
-    kept: str | None = None,
-) -> dict:
-    """Refit ``checkpoint``'s gates with ``cfg`` on nominal logs; print and return the report."""
-    from rapt.checkpoint import Checkpoint
-    from rapt.robot_io.calibrate_logs import calibrate_from_logs, load_logs
-
-    ckpt = Checkpoint.load(checkpoint)
-    eps = load_logs(logs, ckpt, mapping, max_gap_ms, start, end)
-    if target_per_hour is None:
-        target_per_hour = getattr(cfg, "target_per_hour", None) or 1.0
-    ckpt, rep = calibrate_from_logs(ckpt, eps, cfg, target_per_hour, confidence, chunk_s)
-    ckpt.save(out or checkpoint)
-    length = duration(rep["minutes"] * 60)
-    console.print(
-        f"calibrated on {length} of nominal logs ({rep['segments']} segment(s)) "
-        f"-> {out or checkpoint}"
-    )
-    console.print(f"gates: {describe_gates(cfg)}" + (f" ({kept})" if kept else ""))
-    console.print(
-        f"false alarms per hour (cross-validated): {rep['false_alarms_per_hour']:.2f} "
-        f"({rep['cv_false_alarms']} in {length}); {confidence:.0%} upper bound "
-        f"{rep['false_alarms_per_hour_upper']:.2f}"
-    )
-    if "warning" in rep:
-        console.print(f"[yellow]warning:[/] {rep['warning']}")
-    if json_out:
-        _write_json(json_out, rep)
-    return rep
-
-
-def deployment_line(rep: dict) -> str:
-    """The stored false-alarm report of a calibration on robot logs, for 'rapt info'."""
-    length = duration(rep.get("minutes", 0.0) * 60)
-    line = (
-        f"deployment false alarms (calibrated on {length} of logs: {rep.get('source', '?')}): "
-        f"{rep['false_alarms_per_hour']:.2f} per hour cross-validated "
-        f"({rep['cv_false_alarms']} in {length}), {rep.get('confidence', 0.95):.0%} upper bound "
-        f"{rep['false_alarms_per_hour_upper']:.2f} per hour; target "
-        f"{rep.get('target_per_hour', float('nan')):g} per hour"
-    )
-    if rep.get("warning"):
-        line += f"\n  [yellow]warning:[/] {rep['warning']}"
-    return line
-
-
-def calibrate_logs(
-    checkpoint: Path = typer.Argument(..., help="Checkpoint directory (its gates are refitted)."),
-    logs: list[Path] = typer.Argument(..., help="Verified nominal robot logs."),
-    mapping: str | None = typer.Option(None, "--mapping", "-m", help=MAPPING_HELP),
-    target_per_hour: float | None = typer.Option(
-        None, help="False alarms per hour to show (and, in per_hour mode, to calibrate for)."
-    ),
-    confidence: float = typer.Option(0.95, help="Confidence of the upper bound."),
-    chunk_s: float = typer.Option(10.0, help="Piece length for the cross-validated alarm count."),
-    mode: str | None = typer.Option(None, help="Gate mode (default: keep the checkpoint's)."),
-    target_far: float | None = typer.Option(None, help="Episode false-alarm rate (target_far)."),
-    k_local: float | None = typer.Option(None, help="Per-dimension margin in sigmas."),
-    k_global: float | None = typer.Option(None, help="Global margin in sigmas."),
-    use_range: bool | None = typer.Option(
-        None, "--range/--no-range", help="Range gate on or off (default: keep)."
-    ),
-    warmup: int | None = typer.Option(None, help="Steps after reset with the model gates masked."),
-    persistence: str | None = typer.Option(None, help="K/N persistence rule, e.g. 3/5."),
-    latch: bool | None = typer.Option(None, "--latch/--no-latch", help="Latch alarms."),
-    cusum: bool | None = typer.Option(
-        None, "--cusum/--no-cusum", help="per_hour mode: the evidence-accumulation gate."
-    ),
-    max_gap_ms: float | None = typer.Option(None, help="Silence that counts as a gap."),
-    out: Path | None = typer.Option(None, help="Write to another directory (default: in place)."),
-    json_out: Path | None = typer.Option(None, "--json", help="Write the report as JSON here."),
-    start: float | None = typer.Option(None, help=START_HELP),
-    end: float | None = typer.Option(None, help=START_HELP),
-) -> None:
-    """Refit the gates on nominal real logs; report false alarms per hour with a confidence bound.
-
-    Every gate setting not given here keeps the value of the checkpoint's existing calibration.
-    """
-    from dataclasses import fields
-
-    from rapt.calibrate import GateConfig
-    from rapt.checkpoint import Checkpoint
-
-    gate_opts = dict(
-        mode=mode, target_far=target_far, k_local=k_local, k_global=k_global,
-        use_range=use_range, warmup_steps=warmup, persistence=persistence, latch=latch,
-    )  # fmt: skip
-    known = {f.name for f in fields(GateConfig)}
-    if "target_per_hour" in known:
-        gate_opts["target_per_hour"] = target_per_hour  # the calibration's own target rate
-    if cusum is not None:  # refused by recalibration_config where GateConfig has no such gate
-        gate_opts["use_cusum"] = cusum
-    cfg, changed = recalibration_config(Checkpoint.load(checkpoint), **gate_opts)
-    kept = "set here: " + ", ".join(changed) + "; the rest kept" if changed else "kept"
-    run_calibrate_logs(
-        checkpoint, logs, mapping, cfg, target_per_hour, confidence, chunk_s, max_gap_ms, out,
-        json_out, start, end, kept=kept,
-    )  # fmt: skip
-
-
+@commands.command("drift")
 def drift(
     checkpoint: Path = typer.Argument(..., help="Calibrated checkpoint directory."),
     log: Path = typer.Argument(..., help="Robot log (MCAP, ROS 1/2 bag, CSV)."),
@@ -356,6 +204,7 @@ def drift(
     )
 
 
+@commands.command("monitor")
 def monitor(
     checkpoint: Path = typer.Argument(..., help="Calibrated checkpoint directory."),
     replay: Path = typer.Option(..., "--replay", help="Robot log to replay through the monitor."),
@@ -472,6 +321,7 @@ def report_log_calibration(ckpt, split) -> dict:
     return chk
 
 
+@commands.command("export-mcap")
 def export_mcap(
     episodes: Path = typer.Argument(..., help="G1 simulator episodes (.npz etc.)."),
     out: Path = typer.Argument(..., help="MCAP file to write."),
@@ -488,6 +338,7 @@ def export_mcap(
     console.print(f"{len(eps)} episode(s), {eps.n_steps} steps -> {out}")
 
 
+@commands.command("robot-mapping")
 def robot_mapping(
     out: Path = typer.Argument(..., help="YAML file to write."),
     no_command: bool = typer.Option(False, help="Without the velocity command (dance task)."),
@@ -503,13 +354,3 @@ def robot_mapping(
         )
     )
     console.print(f"G1 mapping written to {out}")
-
-
-def register(app: typer.Typer) -> None:
-    """Add the robot-log commands to ``app``."""
-    app.command("score")(friendly(score))
-    app.command("calibrate-logs")(friendly(calibrate_logs))
-    app.command("drift")(friendly(drift))
-    app.command("monitor")(friendly(monitor))
-    app.command("export-mcap")(friendly(export_mcap))
-    app.command("robot-mapping")(friendly(robot_mapping))

@@ -1,6 +1,6 @@
 """``rapt serve CHECKPOINT --dds``: the monitor live on the robot's DDS bus (see docs/robot_io.md).
 
-Registered on the top-level app by :func:`register`; cyclonedds is imported only when the command
+Added to the top level by :mod:`rapt.cli.main`; cyclonedds is imported only when the command
 runs, so ``rapt --help`` works without the dds extra.
 """
 
@@ -12,10 +12,12 @@ from pathlib import Path
 
 import typer
 
-from rapt.cli._common import console, friendly
+from rapt.cli._common import Commands, console
+
+commands = Commands()
 
 
-@friendly
+@commands.command("serve")
 def serve(
     checkpoint: Path = typer.Argument(..., help="Calibrated checkpoint directory (or exported .onnx)."),
     dds: bool = typer.Option(False, "--dds", help="Listen on Unitree SDK 2 DDS (rt/lowstate, rt/lowcmd)."),
@@ -60,7 +62,6 @@ def serve(
     console.print("rapt serve: stopped; " + json.dumps(stats.summary()), highlight=False)
 
 
-@friendly
 def sim_serve(
     monitor: Path | None = typer.Option(None, help="Also run 'rapt serve' with this checkpoint."),
     seconds: float = typer.Option(10.0, help="Episode length (s) unless the robot falls."),
@@ -90,7 +91,3 @@ def sim_serve(
     for name, (rc, tail) in kids.items():
         last = [ln for ln in tail.splitlines() if ln.strip()][-3:]
         console.print(f"  {name} (exit {rc}): " + " | ".join(last), highlight=False)
-
-
-def register(app: typer.Typer) -> None:
-    app.command("serve")(serve)

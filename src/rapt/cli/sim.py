@@ -3,27 +3,20 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
 
 import typer
 
+from rapt.cli._common import Commands
+from rapt.errors import RaptError
+
 FAULTS_HELP = "none | all | NAME[,NAME...]; episode i gets the (i mod n)-th fault."
 
-app = typer.Typer(
-    help="G1 simulation: assets, dataset collection, rendering.", no_args_is_help=True
-)
-
-
-def _fail(msg: str) -> None:
-    typer.secho(f"error: {msg}", fg=typer.colors.RED, err=True)
-    raise typer.Exit(2)
+app = Commands(help="G1 simulation: assets, dataset collection, rendering.", no_args_is_help=True)
 
 
 @app.command("install-assets")
 def install_assets_cmd(
-    check: Annotated[
-        bool, typer.Option("--check", help="Only report whether the assets are found.")
-    ] = False,
+    check: bool = typer.Option(False, "--check", help="Only report whether the assets are found."),
 ) -> None:
     """Install the holosoma and mjlab wheels (G1 MJCFs + ONNX policies) with pip --no-deps."""
     from rapt.sim.assets import assets_available, install_assets, install_hint, mjlab_available
@@ -39,69 +32,53 @@ def install_assets_cmd(
     typer.echo(f"running: {install_hint()}")
     rc = install_assets()
     if rc != 0:
-        _fail(f"pip exited with status {rc}; run the command above by hand to see why")
+        raise RaptError(f"pip exited with status {rc}; run the command above by hand to see why")
     if not (assets_available() and mjlab_available()):
-        _fail("pip succeeded but the asset files are still not found; check the environment")
+        raise RaptError(
+            "pip succeeded but the asset files are still not found; check the environment"
+        )
     typer.echo("assets installed")
 
 
 @app.command()
 def collect(
-    out: Annotated[
-        Path, typer.Option("--out", help="Output file (.npz, .h5, .parquet) or CSV dir.")
-    ],
-    task: Annotated[str, typer.Option(help="velocity | dance")] = "velocity",
-    policy: Annotated[str, typer.Option(help="ppo | fastsac")] = "ppo",
-    episodes: Annotated[int, typer.Option(help="Number of episodes.")] = 10,
-    seconds: Annotated[
-        float, typer.Option(help="Episode length (s) unless the robot falls.")
-    ] = 10.0,
-    faults: Annotated[str, typer.Option(help=FAULTS_HELP)] = "none",
-    workers: Annotated[
-        int, typer.Option(help="Worker processes (results do not depend on it).")
-    ] = 1,
-    seed: Annotated[
-        int, typer.Option(help="Base seed; episode i uses a seed derived from (seed, i).")
-    ] = 0,
-    randomize: Annotated[
-        bool, typer.Option(help="Nominal domain randomisation and sensor noise.")
-    ] = True,
-    stop_on_fall: Annotated[bool, typer.Option(help="End an episode when the robot falls.")] = True,
-    progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
-    backend: Annotated[
-        str, typer.Option(help="local (processes) | ray (Ray tasks; needs the ray extra).")
-    ] = "local",
-    address: Annotated[
-        str | None,
-        typer.Option(
-            help="Ray cluster to use: auto, HOST:6379 or ray://HOST:10001 "
-            "(default: $RAY_ADDRESS, else a local Ray with --workers CPUs)."
-        ),
-    ] = None,
-    robot_model: Annotated[
-        str,
-        typer.Option(
-            "--robot-model",
-            help="G1 model the policies drive: holosoma (their own sim2sim MJCF) | mjlab "
-            "(mjlab's G1 MJCF: a model-to-model gap).",
-        ),
-    ] = "holosoma",
+    out: Path = typer.Option(..., "--out", help="Output file (.npz, .h5, .parquet) or CSV dir."),
+    task: str = typer.Option("velocity", help="velocity | dance"),
+    policy: str = typer.Option("ppo", help="ppo | fastsac"),
+    episodes: int = typer.Option(10, help="Number of episodes."),
+    seconds: float = typer.Option(10.0, help="Episode length (s) unless the robot falls."),
+    faults: str = typer.Option("none", help=FAULTS_HELP),
+    workers: int = typer.Option(1, help="Worker processes (results do not depend on it)."),
+    seed: int = typer.Option(0, help="Base seed; episode i uses a seed derived from (seed, i)."),
+    randomize: bool = typer.Option(True, help="Nominal domain randomisation and sensor noise."),
+    stop_on_fall: bool = typer.Option(True, help="End an episode when the robot falls."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+    backend: str = typer.Option(
+        "local", help="local (processes) | ray (Ray tasks; needs the ray extra)."
+    ),
+    address: str | None = typer.Option(
+        None,
+        help="Ray cluster to use: auto, HOST:6379 or ray://HOST:10001 "
+        "(default: $RAY_ADDRESS, else a local Ray with --workers CPUs).",
+    ),
+    robot_model: str = typer.Option(
+        "holosoma",
+        "--robot-model",
+        help="G1 model the policies drive: holosoma (their own sim2sim MJCF) | mjlab "
+        "(mjlab's G1 MJCF: a model-to-model gap).",
+    ),
 ) -> None:
     """Collect episodes (nominal or faulted) and write them in the core episode format."""
-    from rapt.errors import RaptError
     from rapt.sim.collect import collect as run_collect
     from rapt.sim.collect import save_atomic
     from rapt.sim.randomize import NO_RANDOMIZATION
 
-    try:
-        eps = run_collect(
-            task=task, policy=policy, episodes=episodes, seconds=seconds, faults=faults,
-            workers=workers, seed=seed, stop_on_fall=stop_on_fall, progress=progress,
-            randomization=None if randomize else NO_RANDOMIZATION, backend=backend,
-            address=address, robot_model=robot_model,
-        )  # fmt: skip
-    except RaptError as exc:
-        _fail(str(exc))
+    eps = run_collect(
+        task=task, policy=policy, episodes=episodes, seconds=seconds, faults=faults,
+        workers=workers, seed=seed, stop_on_fall=stop_on_fall, progress=progress,
+        randomization=None if randomize else NO_RANDOMIZATION, backend=backend,
+        address=address, robot_model=robot_model,
+    )  # fmt: skip
     save_atomic(eps, out)
     _summary(eps)
     typer.echo(f"wrote {len(eps)} episodes ({eps.n_steps} steps at 50 Hz) to {out}")
@@ -125,39 +102,31 @@ def _summary(eps) -> None:
 
 @app.command()
 def play(
-    out: Annotated[
-        Path, typer.Option("--out", help="video.mp4, or a directory for PNG keyframes.")
-    ],
-    task: Annotated[str, typer.Option(help="velocity | dance")] = "velocity",
-    policy: Annotated[str, typer.Option(help="ppo | fastsac")] = "ppo",
-    seconds: Annotated[float, typer.Option(help="Episode length (s).")] = 10.0,
-    fault: Annotated[str, typer.Option(help="none or one fault name.")] = "none",
-    severity: Annotated[
-        float | None, typer.Option(help="Fault severity in [0, 1] (default: random).")
-    ] = None,
-    onset: Annotated[float | None, typer.Option(help="Fault onset (s) (default: random).")] = None,
-    seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
-    fps: Annotated[int, typer.Option(help="Frames per second of the video (<= 50).")] = 15,
-    keyframes: Annotated[int, typer.Option(help="PNG keyframes when --out is a directory.")] = 8,
-    width: Annotated[int, typer.Option()] = 480,
-    height: Annotated[int, typer.Option()] = 360,
+    out: Path = typer.Option(..., "--out", help="video.mp4, or a directory for PNG keyframes."),
+    task: str = typer.Option("velocity", help="velocity | dance"),
+    policy: str = typer.Option("ppo", help="ppo | fastsac"),
+    seconds: float = typer.Option(10.0, help="Episode length (s)."),
+    fault: str = typer.Option("none", help="none or one fault name."),
+    severity: float | None = typer.Option(None, help="Fault severity in [0, 1] (default: random)."),
+    onset: float | None = typer.Option(None, help="Fault onset (s) (default: random)."),
+    seed: int = typer.Option(0, help="Episode seed."),
+    fps: int = typer.Option(15, help="Frames per second of the video (<= 50)."),
+    keyframes: int = typer.Option(8, help="PNG keyframes when --out is a directory."),
+    width: int = typer.Option(480),
+    height: int = typer.Option(360),
 ) -> None:
     """Run one episode with an optional fault and render it offscreen (MUJOCO_GL=osmesa)."""
-    from rapt.errors import RaptError
     from rapt.sim.faults import parse_faults
     from rapt.sim.render import play_episode
 
-    try:
-        names = parse_faults(fault)
-        if len(names) > 1:
-            _fail(f"play takes one fault, got {fault!r}; pick one of them")
-        rec, files = play_episode(
-            out, task=task, policy=policy, seconds=seconds, fault=names[0] if names else None,
-            severity=severity, onset_s=onset, seed=seed, fps=fps, keyframes=keyframes,
-            width=width, height=height,
-        )  # fmt: skip
-    except RaptError as exc:
-        _fail(str(exc))
+    names = parse_faults(fault)
+    if len(names) > 1:
+        raise RaptError(f"play takes one fault, got {fault!r}; pick one of them")
+    rec, files = play_episode(
+        out, task=task, policy=policy, seconds=seconds, fault=names[0] if names else None,
+        severity=severity, onset_s=onset, seed=seed, fps=fps, keyframes=keyframes,
+        width=width, height=height,
+    )  # fmt: skip
     fell = f"fell at {rec.fall_step * 0.02:.2f} s" if rec.fall_step >= 0 else "did not fall"
     onset_txt = f", onset {rec.onset * 0.02:.2f} s" if rec.onset >= 0 else ""
     typer.echo(f"{task}/{policy} fault={rec.fault}{onset_txt}: {fell}; wrote {len(files)} file(s)")

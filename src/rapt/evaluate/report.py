@@ -30,20 +30,12 @@ def deployment_metrics(
     """What a robot team lives by: false alarms per hour of nominal operation (alarm events,
     alarms closer than ``event_gap_s`` merged; exact Poisson bound) and the faults caught after
     their onset, over all faulted episodes and over those the robot survived."""
-    from rapt.calibrate.per_hour import count_events, event_starts
-    from rapt.calibrate.tail import poisson_upper
+    from rapt.calibrate.alarms import count_alarms, deciding_gate
 
     dt, labels = episodes.dt, episodes.labels
-    gap = max(1, int(round(cal.config.event_gap_s / dt)))
     nom = [i for i in range(len(episodes)) if labels[i] == 0]
-    hours = sum(len(streams[i]["risk"]) for i in nom) * dt / 3600.0
-    events = sum(count_events(streams[i]["risk"] > 1.0, gap) for i in nom)
-    by_gate: dict[str, int] = {}
-    for i in nom:
-        r = streams[i]
-        for t in event_starts(r["risk"] > 1.0, gap):
-            g = max(("local", "global", "range", "cusum"), key=lambda k: r[k][t])
-            by_gate[g] = by_gate.get(g, 0) + 1
+    rate = count_alarms([streams[i] for i in nom], dt, cal.config.event_gap_s,
+                        cal.config.confidence)  # fmt: skip
     fau = [i for i in range(len(episodes)) if labels[i] == 1]
     onset = lambda i: max(int(episodes.onsets[i]), 0)  # noqa: E731
     caught = {i: bool((streams[i]["risk"][onset(i):] > 1.0).any()) for i in fau}
@@ -55,20 +47,19 @@ def deployment_metrics(
         hit = np.flatnonzero(r["risk"][onset(i):] > 1.0)
         if hit.size:
             t = onset(i) + int(hit[0])
-            g = max(("local", "global", "range", "cusum"), key=lambda k: r[k][t])
+            g = deciding_gate(r, t)
             first_gate[g] = first_gate.get(g, 0) + 1
     per_fault: dict[str, dict[str, float]] = {}
     for f in sorted({episodes.faults[i] for i in fau}):
         idx = [i for i in fau if episodes.faults[i] == f]
         per_fault[f] = {"episodes": len(idx), "caught": float(np.mean([caught[i] for i in idx]))}
-    conf = cal.config.confidence
     return {
-        "nominal_hours": hours,
-        "false_alarm_events": int(events),
-        "false_alarms_per_hour": events / hours if hours > 0 else float("nan"),
-        "false_alarms_per_hour_upper": poisson_upper(events, hours, conf) if hours > 0 else None,
-        "nominal_episodes_alarmed": int(sum(bool((streams[i]["risk"] > 1).any()) for i in nom)),
-        "false_alarms_by_gate": by_gate,
+        "nominal_hours": rate.hours,
+        "false_alarm_events": rate.events,
+        "false_alarms_per_hour": rate.per_hour,
+        "false_alarms_per_hour_upper": rate.upper_bound if rate.hours > 0 else None,
+        "nominal_episodes_alarmed": rate.episodes_alarmed,
+        "false_alarms_by_gate": rate.events_by_gate,
         "faulted": len(fau),
         "caught_after_onset": float(np.mean(list(caught.values()))) if fau else float("nan"),
         "survived": len(survived),

@@ -5,10 +5,14 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
+
+if TYPE_CHECKING:
+    from rapt.calibrate.gates import Calibration
 
 console = Console()
 
@@ -56,33 +60,16 @@ def dump_json(obj: Any) -> str:
     return json.dumps(obj, indent=2, default=lambda x: x.item() if hasattr(x, "item") else str(x))
 
 
-def calibration_lines(rep: dict[str, Any]) -> list[str]:
-    """The calibration's headline: data used, the promised rate and what held-out data showed."""
-    lines = [f"calibrated on {rep['n_episodes']} episodes ({rep.get('seconds', 0):.0f} s, "
-             f"{rep['n_steps']} scored steps)"]  # fmt: skip
-    if rep.get("mode") == "per_hour":
-        if "adaptation" in rep:
-            a = rep["adaptation"]
-            lines.append(f"adapted on {a['minutes']:.1f} min of deployment data: "
-                         f"{a['inflated_dims']} dimension(s) inflated, largest x{a['max_inflation']:.2f}")
-        line = f"target {rep['target_per_hour']:g} false alarms per hour"
-        if "achieved_per_hour" in rep:
-            line += (f"; held-out nominal: {rep['holdout_alarm_events']} alarm event(s) in "
-                     f"{rep['holdout_hours']:.2f} h = {rep['achieved_per_hour']:.2f}/h, "
-                     f"{rep['per_hour_confidence']:.0%} upper bound {rep['per_hour_upper_bound']:.2f}/h")
-        lines.append(line)
-        lines.append(f"showing {rep['target_per_hour']:g}/h at 95% confidence needs about "
-                     f"{rep['hours_needed']:.0f} h of held-out nominal operation without an alarm")
-        if rep.get("range_gate") and "range_observed" in rep:
-            on, off = len(rep["range_observed"]), len(rep["range_observed_off"])
-            lines.append(f"range gate: {rep['range_declared']} channel(s) on a declared envelope, "
-                         f"{on} on the observed range ({rep['range_observed_per_hour']:g}/h of the "
-                         f"budget), {off} without a range limit")  # fmt: skip
-        lines += [f"[yellow]note:[/] {n}" for n in rep.get("notes", [])]
-    if "achieved_far" in rep:
-        lines.append(f"episode false-alarm rate {rep['achieved_far']:.4f} on {rep['far_episodes']} "
-                     f"held-out episodes; {rep['far_confidence']:.0%} upper bound "
-                     f"{rep['far_upper_bound']:.4f}")
-    if "warning" in rep:
-        lines.append(f"[yellow]warning:[/] {rep['warning']}")
-    return lines
+def calibration_lines(calib: Calibration) -> list[str]:
+    """The calibration's summary (:func:`rapt.calibrate.summary.summary_lines`) as rich markup:
+    notes and warnings in yellow."""
+    from rapt.calibrate.summary import summary_lines
+
+    out = []
+    for line in summary_lines(calib):
+        tag, _, rest = line.partition(": ")
+        if tag in ("note", "warning") and rest:
+            out.append(f"[yellow]{tag}:[/] {escape(rest)}")
+        else:
+            out.append(escape(line))
+    return out

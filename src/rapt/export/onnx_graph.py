@@ -199,7 +199,7 @@ def contract(ckpt: Checkpoint) -> dict[str, Any]:
         "obs_std": ckpt.obs_norm.std.tolist(),
         "act_mean": None if ckpt.act_norm is None else ckpt.act_norm.mean.tolist(),
         "act_std": None if ckpt.act_norm is None else ckpt.act_norm.std.tolist(),
-        "calibration": ckpt.calibration,
+        "calibration": None if ckpt.calibration is None else ckpt.calibration.to_dict(),
         "outputs": "mu, log_var in physical units; h_out is the next recurrent state",
     }
 

@@ -69,9 +69,9 @@ def calibrate_checkpoint(
     calib = fit_calibration(fit_on, ckpt.dim_names, cfg, holdout=holdout, envelope=envelope,
                             dt=ckpt.dt, exogenous=exogenous)  # fmt: skip
     _finish(calib, nominal, dropped)
-    if "warning" in calib.report:
-        warnings.warn(calib.report["warning"], RuntimeWarning, stacklevel=2)
-    return ckpt.with_calibration(calib.to_dict()), calib
+    if calib.report.warning:
+        warnings.warn(calib.report.warning, RuntimeWarning, stacklevel=2)
+    return ckpt.with_calibration(calib), calib
 
 
 def adapt_checkpoint(
@@ -90,16 +90,15 @@ def adapt_checkpoint(
     if holdout:
         from rapt.calibrate.per_hour import validate
 
-        calib.report.update(validate(calib, holdout, ckpt.dt))
+        calib.report = validate(calib, holdout, ckpt.dt)
     _finish(calib, deployment, dropped)
-    return ckpt.with_calibration(calib.to_dict()), calib
+    return ckpt.with_calibration(calib), calib
 
 
 def _finish(calib: Calibration, nominal: Episodes, dropped: int) -> None:
     calib.staleness = StalenessGuard().fit(nominal).to_dict()
-    calib.report["source"] = nominal.source
-    calib.report["dropped_anomalous"] = int(dropped)
-    calib.report["seconds"] = float(nominal.n_steps * nominal.dt)
+    calib.report = calib.report.with_(source=nominal.source, dropped_anomalous=int(dropped),
+                                      seconds=float(nominal.n_steps * nominal.dt))
 
 
 __all__ = ["adapt_checkpoint", "calibrate_checkpoint", "split_indices"]

@@ -6,7 +6,6 @@ view needs ``rerun``. Nothing in the core imports this package.
 
 from rapt.robot_io.calibrate_logs import (
     calibrate_from_logs,
-    poisson_upper_bound,
     recalibration_config,
 )
 from rapt.robot_io.drift import drift_report, write_drift
@@ -31,7 +30,6 @@ __all__ = [
     "load_log",
     "load_mapping",
     "mapping_from_dict",
-    "poisson_upper_bound",
     "read_log",
     "read_verdicts",
     "recalibration_config",

@@ -144,10 +144,9 @@ def calibration_check(ckpt, split) -> dict:
     gates flag (after each piece's warm-up), and ``warning`` when the calibration is shorter
     than :data:`MIN_CALIBRATION_S` or flags more than :data:`MAX_VALIDATION_FLAGGED`.
     """
-    from rapt.calibrate.gates import Calibration
     from rapt.monitor.scorer import Scorer
 
-    cal = Calibration.from_dict(ckpt.calibration)
+    cal = ckpt.require_calibration()
     flagged = steps = 0
     for scores, obs, valid in Scorer(ckpt).score_episodes(split.val):
         v = valid.copy()
