@@ -142,10 +142,54 @@ VARIANTS: dict[str, tuple[GateConfig, bool]] = {
 DEFAULT_VARIANT = "tail+cusum, declared envelope"
 
 
+FALL_WINDOW_S = 3.0
+"""An alarm on a nominal run that starts at most this long before the robot falls is an alarm
+before a fall, not a false alarm, in the ``standing`` figures (the raw figures count it)."""
+
+
+def with_falls(metrics: dict[str, Any], streams: list, episodes: Episodes, cal) -> dict[str, Any]:
+    """``metrics`` (of :func:`rapt.evaluate.report.deployment_metrics`) with the nominal runs that
+    fell split out: ``nominal_falls``, ``alarms_before_fall`` (events starting within
+    :data:`FALL_WINDOW_S` of a fall) and the false-alarm rate without them (``standing_*``).
+    Nominal runs fall in simulation too (pushes, the shifted domain's low friction); an alarm
+    seconds before such a fall is the monitor doing its job, so both figures are reported."""
+    from rapt.calibrate.alarms import event_starts, gap_steps, poisson_upper
+
+    gap = gap_steps(cal.config.event_gap_s, episodes.dt)
+    window = int(round(FALL_WINDOW_S / episodes.dt))
+    falls = before = events = steps = 0
+    for i in range(len(episodes)):
+        if episodes.labels[i] != 0:
+            continue
+        starts = event_starts(np.asarray(streams[i]["risk"]) > 1.0, gap)
+        meta = episodes.meta[i]
+        steps += len(streams[i]["risk"])
+        if meta.get("fell", False):
+            falls += 1
+            fall = int(meta.get("fall_step", len(streams[i]["risk"])))
+            near = [s for s in starts if s >= fall - window]
+            before += len(near)
+            events += len(starts) - len(near)
+        else:
+            events += len(starts)
+    hours = steps * episodes.dt / 3600.0
+    return {**metrics, "nominal_falls": falls, "alarms_before_fall": before,
+            "standing_false_alarm_events": events,
+            "standing_false_alarms_per_hour": events / hours if hours else None,
+            "standing_false_alarms_per_hour_upper":
+                poisson_upper(events, hours, cal.config.confidence) if hours else None}  # fmt: skip
+
+
+def _metrics(cal, tr: list, eps: Episodes) -> dict[str, Any]:
+    from rapt.evaluate.report import deployment_metrics
+
+    streams = cal.stream(tr)
+    return with_falls(deployment_metrics(streams, eps, cal), streams, eps, cal)
+
+
 def run_variant(ckpt, calib: Episodes, traces: dict[str, tuple[Episodes, list]], cfg: GateConfig,
                 declared: bool, target: float) -> dict[str, Any]:  # fmt: skip
     """Calibrate one gate configuration and measure it on every pre-scored set."""
-    from rapt.evaluate.report import deployment_metrics
     from rapt.monitor.calibrate import calibrate_checkpoint
 
     if cfg.mode == "per_hour":
@@ -153,7 +197,7 @@ def run_variant(ckpt, calib: Episodes, traces: dict[str, tuple[Episodes, list]],
     ck, cal = calibrate_checkpoint(ckpt, calib, cfg, declared_envelope=declared)
     out: dict[str, Any] = {"calibration": _calibration_summary(cal.report)}
     for name, (eps, tr) in traces.items():
-        out[name] = deployment_metrics(cal.stream(tr), eps, cal)
+        out[name] = _metrics(cal, tr, eps)
     return out
 
 
@@ -172,19 +216,17 @@ def protocol_b(ckpt, sets: dict[str, Episodes], traces_of, minutes: tuple[float,
                domain: str = "shifted"):  # fmt: skip
     """The default variant deployed on ``domain``: with the simulation calibration, and after
     adapting it on the first ``minutes`` of deployment runs. Row keys: ``nominal``, ``faulted``."""
-    from rapt.evaluate.report import deployment_metrics
     from rapt.monitor.calibrate import adapt_checkpoint
 
     shifted = {k: (sets[f"{domain}_{k}"], traces_of(f"{domain}_{k}")) for k in ("nominal", "faulted")}
     base = ckpt.require_calibration()
-    rows = {"no adaptation": {k: deployment_metrics(base.stream(tr), e, base)
-                              for k, (e, tr) in shifted.items()}}  # fmt: skip
+    rows = {"no adaptation": {k: _metrics(base, tr, e) for k, (e, tr) in shifted.items()}}
     deploy = sets[f"{domain}_deploy"]
     per_run = deploy.obs[0].shape[0] * deploy.dt / 60.0
     for m in minutes:
         n = max(1, int(round(m / per_run)))
         ck, cal = adapt_checkpoint(ckpt, deploy.select(range(min(n, len(deploy)))))
-        row = {k: deployment_metrics(cal.stream(tr), e, cal) for k, (e, tr) in shifted.items()}
+        row = {k: _metrics(cal, tr, e) for k, (e, tr) in shifted.items()}
         row["adaptation"] = _calibration_summary(cal.report).get("adaptation")
         rows[f"adapted on {m:g} min"] = row
     return rows
@@ -266,19 +308,27 @@ def _f(x: Any, nd: int = 2) -> str:
     return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{nd}f}"
 
 
+def _falls(n: dict[str, Any]) -> str:
+    if "nominal_falls" not in n:  # results of earlier versions
+        return "- | -"
+    return (f"{n['nominal_falls']}: {n['alarms_before_fall']} | "
+            f"{_f(n['standing_false_alarms_per_hour'])} ({_f(n['standing_false_alarms_per_hour_upper'])})")
+
+
 def render(result: dict[str, Any]) -> str:
     """The study's tables in Markdown."""
     lines = [f"## False alarms per hour ({result['split']} sets, task {result['config']['task']})", "",
              "| gates | nominal h | false alarms | per h (95 % bound) | held-out bound at calibration "
+             "| nominal falls: alarms ≤ 3 s before | without those: per h (95 % bound) "
              "| caught, all faulted | caught, survived | obs. scaling caught |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for name, v in result["variants"].items():
         n, f, c = v["nominal"], v["faulted"], v["calibration"]
         scaling = f["per_fault_caught"].get("obs_scaling", {}).get("caught")
         lines.append(
             f"| {name} | {n['nominal_hours']:.1f} | {n['false_alarm_events']} | "
             f"{_f(n['false_alarms_per_hour'])} ({_f(n['false_alarms_per_hour_upper'])}) | "
-            f"{_f(c.get('per_hour_upper_bound'))} | {_f(f['caught_after_onset'], 3)} | "
+            f"{_f(c.get('per_hour_upper_bound'))} | {_falls(n)} | {_f(f['caught_after_onset'], 3)} | "
             f"{_f(f['caught_survived'], 3)} | {_f(scaling, 2)} |"
         )
     lines += ["", "Per fault category (default gates: caught after the onset):", "",
@@ -289,13 +339,15 @@ def render(result: dict[str, Any]) -> str:
         if "nominal" not in next(iter(rows.values()), {}):  # results of earlier versions
             continue
         lines += ["", f"### Protocol B: {domain}", "",
-                  "| calibration | nominal h | false alarms | per h (95 % bound) | caught, all faulted "
-                  "| caught, survived |", "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+                  "| calibration | nominal h | false alarms | per h (95 % bound) "
+                  "| nominal falls: alarms before | standing: per h (95 % bound) | caught, all faulted "
+                  "| caught, survived |", "|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
         for name, row in rows.items():
             n, f = row["nominal"], row["faulted"]
             lines.append(f"| {name} | {n['nominal_hours']:.1f} | {n['false_alarm_events']} | "
                          f"{_f(n['false_alarms_per_hour'])} ({_f(n['false_alarms_per_hour_upper'])}) | "
-                         f"{_f(f['caught_after_onset'], 3)} | {_f(f['caught_survived'], 3)} |")  # fmt: skip
+                         f"{_falls(n)} | {_f(f['caught_after_onset'], 3)} | "
+                         f"{_f(f['caught_survived'], 3)} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
