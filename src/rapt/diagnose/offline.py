@@ -13,8 +13,9 @@ weight to the causes that would produce it. Two layers:
 Scores are relative; the output is a ranking with the reasons that produced it. Causes missing
 from a user taxonomy are skipped (rules address causes by key). What a channel is (its group,
 body part, side, kind, joint) is what the evidence recorded from the channel schema
-(:func:`rapt.explain.groups.describe`); no rule reads it from a channel's name. Thresholds were set by hand on a
-development set of simulated walks (docs/explain.md), never fitted to labels.
+(:func:`rapt.explain.groups.describe`); no rule reads it from a channel's name. Only the feet and
+knee rules pick joints by their declared joint names (``ankle``, ``foot``, ``knee``). Thresholds
+were set by hand on a development set of simulated walks (docs/explain.md), never fitted to labels.
 """
 
 from __future__ import annotations
