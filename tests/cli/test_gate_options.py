@@ -80,3 +80,12 @@ def test_a_malformed_persistence_names_the_value_and_the_fix():
     r = CliRunner().invoke(_app(with_gate_options(run)), ["calibrate", "--persistence", "3"])
     assert isinstance(r.exception, ConfigError) and "'3'" in str(r.exception)
     assert "K/N, e.g. 3/5" in str(r.exception)
+
+
+def test_a_new_gate_setting_shows_in_the_summary_when_it_is_not_its_default():
+    """The one-line gate summary of 'rapt calibrate' and 'rapt info' names a changed new field."""
+    from rapt.calibrate.summary import describe_gates
+
+    assert "spike_margin" not in describe_gates(WiderGateConfig())
+    assert "spike_margin 0.5" in describe_gates(WiderGateConfig(spike_margin=0.5))
+    assert describe_gates(GateConfig(persistence_k=3, persistence_n=5)).count("persistence 3/5") == 1
