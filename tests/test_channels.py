@@ -39,7 +39,7 @@ def test_bad_declarations_name_the_channel_and_the_fix():
         ChannelSchema.from_dict({"channels": [{"name": "q", "limit": 1}]})
     with pytest.raises(ConfigError, match="missing \\['x'\\]"):
         _schema().check_names(["q_knee", "dq_knee", "cmd_vx", "x"])
-    with pytest.raises(ConfigError, match="'q'.*group='legs' is not a body part; choose one of left_leg"):
+    with pytest.raises(ConfigError, match="'q'.*group='legs' is not a body part; choose one of"):
         ChannelSpec("q", "joint_pos", group="legs")
 
 

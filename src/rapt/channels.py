@@ -66,7 +66,7 @@ _ROLE_PARTS = {"gyro": "imu", "gravity": "imu", "orientation": "imu", "linear_ac
                "command": "command"}  # fmt: skip
 """The body part of a channel of these roles that declares none."""
 BODY_PARTS: tuple[str, ...] = tuple(_PARTS)
-"""Every body part a channel's ``group`` may name; ``unknown`` is what an undeclared one reads as."""
+"""Every body part a channel's ``group`` may name; ``unknown``: nothing declared."""
 REGIONS: tuple[str, ...] = tuple(dict.fromkeys(r for r, _ in _PARTS.values()))
 """The regions body parts pool into (``legs``, ``arms``, ``torso``, ...)."""
 

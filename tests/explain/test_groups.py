@@ -69,7 +69,7 @@ def test_undeclared_channels_are_unknown_whatever_their_names():
     schema = ChannelSchema.unknown(names)
     assert channel_groups(schema) == ["unknown"] * len(names)
     assert {signal_kind(c) for c in schema.channels} == {"other"}
-    assert all(describe(c)["side"] is None and describe(c)["joint"] is None for c in schema.channels)
+    assert all(describe(c)["side"] is None and c.joint is None for c in schema.channels)
     # the action inputs of a forward-dynamics monitor are actions by construction
     assert channel_groups(schema, extra=2)[-2:] == ["actions", "actions"]
 
@@ -78,7 +78,8 @@ def test_a_role_map_gives_groups_to_any_names():
     """Names that say nothing get their groups from a user's role map."""
     roles = {"enc_3": {"role": "joint_pos", "joint": "left_knee", "group": "left_leg"},
              "enc_9": {"role": "joint_vel", "joint": "waist_yaw", "group": "torso"},
-             "w_a": {"role": "gyro", "axis": "x"}, "sp": "command", "u_3": "last_action"}  # fmt: skip
+             "w_a": {"role": "gyro", "axis": "x"}, "sp": "command",
+             "u_3": "last_action"}  # fmt: skip
     schema = ChannelSchema.from_role_map(list(roles) + ["misc"], roles, "test role map")
     assert channel_groups(schema) == ["legs", "torso", "imu", "command", "actions", "unknown"]
     knee = describe(schema["enc_3"])

@@ -73,7 +73,8 @@ def test_groups_come_from_the_schema_not_the_names(dynamics_ckpt, bias_detection
     declared = ChannelSchema.from_role_map(eps.dim_names, roles, "test role map")
     again = integrated_gradients(dynamics_ckpt, eps.obs[i], eps.actions[i], step,
                                  SaliencyConfig(window=50), channels=declared)  # fmt: skip
-    assert [g for g, n in zip(again.groups, again.names, strict=True) if n[0] == "x"] == ["legs"] * len(roles)
+    legs = [g for g, n in zip(again.groups, again.names, strict=True) if n[0] == "x"]
+    assert legs == ["legs"] * len(roles)
     assert set(again.group_shares()) == {"legs", "unknown", "actions"}
     assert sum(again.group_shares().values()) == pytest.approx(1.0)
 

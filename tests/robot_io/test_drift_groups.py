@@ -15,7 +15,8 @@ from rapt.robot_io.score import load_log
 @pytest.fixture(scope="module")
 def osc_log(osc_ckpt_dir, tmp_path_factory):
     ckpt = Checkpoint.load(osc_ckpt_dir)
-    path = write_csv_log(generate_oscillators(1, 12.0, seed=9), tmp_path_factory.mktemp("d") / "l.csv")
+    out = tmp_path_factory.mktemp("drift") / "log.csv"
+    path = write_csv_log(generate_oscillators(1, 12.0, seed=9), out)
     return ckpt, load_log(path, ckpt, None)
 
 

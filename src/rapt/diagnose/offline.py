@@ -167,7 +167,8 @@ def _context_rules(evidence: dict[str, Any], top: dict[str, Any] | None, add: Ad
     t_start = float(det["time_from_start_s"])
     if 1.0 <= t_start < 2.5 and float(evidence.get("concentration", 0.0)) < 0.3:
         add("controller_config", 1.0, "early, broad deviation")
-    if _share(shares, "arms") > 0.2 and _share(shares, "legs") > 0.2 and (top or {}).get("jump", 0) > 5:
+    arms, legs = _share(shares, "arms"), _share(shares, "legs")
+    if arms > 0.2 and legs > 0.2 and (top or {}).get("jump", 0) > 5:
         add("self_collision", 1.0, "arms and legs jump together")
     range_dims = det["gates"]["range"]
     cmd = _share(shares, "command")

@@ -4,8 +4,8 @@ For every scored step and dimension the normalised score is ``(l_ti - base_i) / 
 with the calibration's median ``base`` and local threshold ``thr``: 0 is typical of the
 (simulation) calibration data, 1 is the alarm threshold. Per declared body part
 (:data:`rapt.channels.BODY_PARTS`: ``left_leg``, ``torso``, ``imu``, ...) and per body part and
-channel role (``left_leg/joint_pos``, ``imu/gyro``, ...) the report gives the mean of this over the group's
-dimensions in consecutive windows of ``window_s`` seconds, the excess NLL over the median in nats,
+channel role (``left_leg/joint_pos``, ``imu/gyro``, ...) the report gives the mean of this over
+the group's dimensions in consecutive windows of ``window_s`` seconds, the excess NLL over the median in nats,
 and a least-squares trend per hour (only over at least ``min_trend_s``, 5 min, of log: a
 minute of data says nothing about an hour). A group whose last third of windows averages above
 ``drift_level`` (default 0.3) is flagged as drifting, even when no single step alarms.
