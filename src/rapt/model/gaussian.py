@@ -21,6 +21,12 @@ import numpy as np
 
 LOG_2PI = math.log(2 * math.pi)
 
+# float32 constants: numba types a Python float as float64, and float32 inputs must be computed in
+# float32 by the kernel as by numpy (where a float32 scalar and a Python float act alike)
+_ZERO = np.float32(0.0)
+_HALF = np.float32(0.5)
+_LOG_2PI = np.float32(LOG_2PI)
+
 
 def soft_clamp(raw, lo, hi):
     """The raw log-variance softly clamped to [lo, hi] (a gradient everywhere).
@@ -28,11 +34,11 @@ def soft_clamp(raw, lo, hi):
     ``hi - softplus(hi - raw)``, then ``lo + softplus(. - lo)``, with softplus(v) = log(1 + e^v)
     computed as ``np.logaddexp(0, v)`` (no overflow for large v; NaN stays NaN).
     """
-    return lo + np.logaddexp(0.0, hi - np.logaddexp(0.0, hi - raw) - lo)
+    return lo + np.logaddexp(_ZERO, hi - np.logaddexp(_ZERO, hi - raw) - lo)
 
 
 def gaussian_nll(z, mu, log_var):
     """Per-dimension negative log-likelihood of ``z`` under N(mu, exp(log_var)), normalised units:
     ``0.5 (log 2pi + log_var + (z - mu)^2 exp(-log_var))``, the training loss's formula."""
     diff = z - mu
-    return 0.5 * (LOG_2PI + log_var + diff * diff * np.exp(-log_var))
+    return _HALF * (_LOG_2PI + log_var + diff * diff * np.exp(-log_var))

@@ -26,7 +26,8 @@ state, and the caller runs the checked numpy step, which flags it exactly as bef
 
 Needs numba (``pip install 'rapt-monitor[fast]'``); :mod:`rapt.monitor` imports this package only
 when the fused backend is used. Compiled code is cached on disk (``cache=True``), so only the
-first process on a machine pays for compilation.
+first process on a machine pays for compilation; :mod:`~rapt.monitor.fused.cache` drops it when
+any of the sources above changed (numba itself checks only the file that defines a function).
 """
 
 from rapt.monitor.fused.packing import FusedStep, aligned_empty, pack_weights, scratch_size

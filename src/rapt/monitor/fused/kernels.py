@@ -19,7 +19,9 @@ import numpy as np
 from numba import njit, types
 
 from rapt.model import gaussian
-from rapt.monitor.fused import layout
+from rapt.monitor.fused import cache, layout
+
+cache.drop_stale()  # before the first function is compiled or loaded from the cache
 
 FASTMATH = {"reassoc", "contract", "nsz"}  # no nnan/ninf: isfinite must keep its meaning
 # error_model="numpy": x / 0 gives inf/nan as in numpy instead of a ZeroDivisionError branch,
