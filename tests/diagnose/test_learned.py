@@ -206,8 +206,7 @@ def test_cli_train_and_evaluate_on_a_tiny_library(tiny, tmp_path):
     save_split(lib, "val", _split(tiny[1][:8]))
     save_split(lib, "test", _split(tiny[1]))
     assert len(load_split(lib, "test")) == 24
-    script = ("import typer; from rapt.cli.explain import register; app = typer.Typer(); "
-              "register(app); app()")  # fmt: skip
+    script = "from rapt.cli.main import app; app()"
     run = [sys.executable, "-c", script, "diagnose"]
     out = subprocess.run([*run, "train", "--library", str(lib), "--out", str(tmp_path / "m"),
                           "--max-iter", "30"], capture_output=True, text=True, timeout=600)  # fmt: skip

@@ -36,8 +36,7 @@ def test_package_written_and_ground_truth_kept_out_of_prompt(dynamics_ckpt, tmp_
 
 def test_cli_explain_diagnose_report(dynamics_dir, bias_file, tmp_path):
     """`explain` then `diagnose` (offline, no network) produce a report with figures and causes."""
-    script = ("import typer, sys; from rapt.cli.explain import register; app = typer.Typer(); "
-              "register(app); app()")
+    script = "from rapt.cli.main import app; app()"
     out = tmp_path / "ev"
     base = [sys.executable, "-c", script]
     r = subprocess.run(base + ["explain", str(bias_file), "0", "-c", str(dynamics_dir), "-o",
