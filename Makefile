@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml $(LOCK)
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) (Python 3.11) on PATH"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q -c $(LOCK) pip
-	$(PY) -m pip install -q -c $(LOCK) -e '.[all,ray]'
+	$(PY) -m pip install -q -c $(LOCK) -e '.[all,ray,llm]'
 	$(RAPT) sim install-assets
 	touch $(STAMP)
 
@@ -26,7 +26,7 @@ lock:
 	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[all,ray]'
+	$(PY) -m pip install -q -e '.[all,ray,llm]'
 	{ sed -n '/^#/p' $(LOCK); $(PY) -m pip freeze --all --exclude-editable \
 	  | grep -v -i -E '^(holosoma|holosoma-inference|mjlab)=='; } > $(LOCK).new && mv $(LOCK).new $(LOCK)
 	$(RAPT) sim install-assets
