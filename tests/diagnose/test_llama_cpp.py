@@ -28,7 +28,7 @@ needs_llm = pytest.mark.skipif(
 
 CASE_BUDGET_S = 300.0
 """A bound that catches a hang or a runaway answer, not a benchmark: this diagnosis, model load
-included, took 125-133 s on the 2-core machine while other jobs kept it at a load of 7-10
+included, took 65-133 s on the 2-core machine while other jobs kept it at a load of 6-10
 (docs/explain.md, "Local language model")."""
 
 
