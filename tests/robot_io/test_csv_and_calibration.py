@@ -81,18 +81,29 @@ def test_calibrate_from_logs_reports_alarms_per_hour(osc_ckpt_dir, tmp_path):
     assert "cannot show" not in (rep2.warning or "")
 
 
-def test_faulty_logs_raise_the_alarm_rate(osc_ckpt_dir, tmp_path):
-    """Cross-validation is honest: logs with faults in half of them count clearly more alarms."""
+def test_cross_validation_counts_a_fault_no_fold_was_fitted_on(osc_ckpt_dir):
+    """Each block of pieces is scored by gates fitted on the others: a faulty piece at the end
+    of the logs (a block of its own) alarms, more than the nominal pieces do, and the report's
+    count is the sum over the pieces."""
+    from rapt.data import Episodes
+    from rapt.monitor.calibrate import cross_validate
+    from rapt.monitor.scorer import Scorer
+    from rapt.robot_io.calibrate_logs import chunk_episodes, recalibration_config
+
     ckpt = Checkpoint.load(osc_ckpt_dir)
     nom = generate_oscillators(6, 20.0, seed=24)
-    bad = generate_oscillators(6, 20.0, "all", seed=25)
-    from rapt.data import Episodes
-
-    _, r_nom = calibrate_from_logs(ckpt, nom, chunk_s=10.0)
-    _, r_bad = calibrate_from_logs(
-        ckpt, Episodes.concat([nom.select([0, 1, 2]), bad.select([0, 1, 2])]), chunk_s=10.0
-    )
-    assert r_bad.rate.events > r_nom.rate.events
+    obs = nom.obs[0][:500].copy()  # one 10-s piece, a channel offset by 10 standard deviations
+    obs[:, 0] += 10.0 * float(np.std(np.concatenate(nom.obs)[:, 0]))
+    faulty = Episodes([obs], nom.dim_names, [nom.actions[0][:500]], nom.action_names, nom.dt)
+    logs = Episodes.concat([nom, faulty])
+    traces = Scorer(ckpt).score_episodes(chunk_episodes(logs, 500))
+    cv = cross_validate(ckpt, traces, recalibration_config(ckpt)[0])
+    assert cv.folds == 10 and len(cv.piece_events) == 13
+    assert cv.piece_events[-1] >= 1
+    assert cv.piece_events[-1] > np.median(cv.piece_events[:-1])
+    assert sum(cv.piece_events) == cv.rate.events
+    _, report = calibrate_from_logs(ckpt, logs, chunk_s=10.0)
+    assert report.rate.events == cv.rate.events
 
 
 def test_drift_report_finds_the_drifting_body_part(g1_ckpt_dir, g1_nominal, tmp_path):

@@ -1,18 +1,16 @@
 """What ``rapt train`` tells the user first: false alarms cross-validated over held-out segments.
 
 The segments are the validation and calibration episodes, which the weights never trained on
-(validation only chose when to stop), cut into pieces of at most ``chunk_s`` seconds. Two-fold
-cross-validation: gates fitted, with the rule of the final calibration, on the even pieces count
-alarm events on the odd ones and vice versa. Each fold's gates see half the held-out data, so the
-figure is if anything pessimistic for the final calibration, and it exists even when the
-calibration split is too small to hold out a part of its own.
+(validation only chose when to stop), cut into pieces of at most ``chunk_s`` seconds. Ten-fold
+cross-validation (:func:`rapt.monitor.calibrate.cross_validate`): each fold's pieces are scored
+by gates fitted, with the rule of the final calibration, on the other pieces (90 % of the data),
+so the figure estimates the deployed gates, and it exists even when the calibration split is too
+small to hold out a part of its own.
 """
 
 from __future__ import annotations
 
 from typing import Any
-
-import numpy as np
 
 from rapt._text import duration
 from rapt.checkpoint import Checkpoint
@@ -26,15 +24,15 @@ def _pieces(held: Episodes, chunk_s: float, min_steps: int) -> Episodes:
     from rapt.robot_io.calibrate_logs import chunk_episodes
 
     total_s = held.n_steps * held.dt
-    piece_s = min(chunk_s, total_s / 4.0)  # at least four pieces: two per fold
+    piece_s = min(chunk_s, total_s / 4.0)  # at least four pieces
     return chunk_episodes(held, max(min_steps, int(round(piece_s / held.dt))))
 
 
 def heldout_cv(ckpt: Checkpoint, held: Episodes, gate_cfg, chunk_s: float = 10.0,
                confidence: float = 0.95) -> dict[str, Any]:  # fmt: skip
-    """Two-fold cross-validated alarm events per hour, with the upper bound, over ``held``."""
-    from rapt.calibrate.alarms import count_alarms
-    from rapt.calibrate.gates import fit_calibration
+    """Cross-validated alarm events per hour (:func:`rapt.monitor.calibrate.cross_validate`),
+    with the upper bound, over ``held``."""
+    from rapt.monitor.calibrate import cross_validate
     from rapt.monitor.scorer import Scorer
 
     chunks = _pieces(held, chunk_s, gate_cfg.warmup_steps + 2)
@@ -45,24 +43,9 @@ def heldout_cv(ckpt: Checkpoint, held: Episodes, gate_cfg, chunk_s: float = 10.0
         rep["warning"] = (f"{held.n_steps * held.dt:.1f} s of held-out data: too little to "
                           "cross-validate the false-alarm rate; record more nominal data")
         return rep
-    traces = Scorer(ckpt).score_episodes(chunks)
-    schema = ckpt.channel_schema()
-    envelope = schema.envelope()
-    exogenous = np.isin(np.arange(len(ckpt.dim_names)), schema.indices("command"))
-    folds = [list(range(0, len(traces), 2)), list(range(1, len(traces), 2))]
-    rate, flagged, steps = None, 0, 0
-    import warnings
-
-    for fit_idx, test_idx in (folds, folds[::-1]):
-        with warnings.catch_warnings():  # short folds warn; the report below says it once
-            warnings.simplefilter("ignore")
-            cal = fit_calibration([traces[i] for i in fit_idx], ckpt.dim_names, gate_cfg,
-                                  envelope=envelope, dt=held.dt, exogenous=exogenous)  # fmt: skip
-        streams = cal.stream([traces[i] for i in test_idx])
-        fold = count_alarms(streams, held.dt, gate_cfg.event_gap_s, confidence)
-        rate = fold if rate is None else rate + fold
-        flagged += sum(int((r["risk"] > 1.0).sum()) for r in streams)
-        steps += sum(r["risk"].size for r in streams)
+    cv = cross_validate(ckpt, Scorer(ckpt).score_episodes(chunks), gate_cfg)
+    rate, flagged, steps = cv.rate, cv.flagged_steps, cv.steps
+    rep["folds"] = cv.folds
     rep.update({
         "events": rate.events,
         "hours": rate.hours,

@@ -8,10 +8,12 @@ the calibration sees exactly the scores the monitor will compute.
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
 from rapt.calibrate.adapt import adapt_calibration
+from rapt.calibrate.alarms import AlarmRate, count_alarms
 from rapt.calibrate.gates import Calibration, GateConfig, fit_calibration
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
@@ -61,17 +63,86 @@ def calibrate_checkpoint(
     cfg = config or GateConfig()
     nominal, dropped = _nominal(nominal)
     traces = Scorer(ckpt).score_episodes(nominal)
-    fraction = HOLDOUT_FRACTION[cfg.mode] if holdout_fraction is None else holdout_fraction
-    fit_on, holdout = _split(traces, fraction, seed)
-    schema = ckpt.channel_schema()
-    envelope = schema.envelope() if declared_envelope else None
-    exogenous = np.isin(np.arange(len(ckpt.dim_names)), schema.indices("command"))
-    calib = fit_calibration(fit_on, ckpt.dim_names, cfg, holdout=holdout, envelope=envelope,
-                            dt=ckpt.dt, exogenous=exogenous)  # fmt: skip
+    calib = fit_traces(ckpt, traces, cfg, holdout_fraction, seed, declared_envelope)
     _finish(calib, nominal, dropped)
     if calib.report.warning:
         warnings.warn(calib.report.warning, RuntimeWarning, stacklevel=2)
     return ckpt.with_calibration(calib), calib
+
+
+def fit_traces(
+    ckpt: Checkpoint,
+    traces: list,
+    config: GateConfig,
+    holdout_fraction: float | None = None,
+    seed: int = 0,
+    declared_envelope: bool = True,
+) -> Calibration:
+    """The gates fitted on score ``traces`` of ``ckpt``: the rule of :func:`calibrate_checkpoint`
+    (its hold-out share, the declared envelope, commands out of the model gates), so that a
+    cross-validation fold (:func:`cross_validate`) measures the gates that will be deployed."""
+    fraction = HOLDOUT_FRACTION[config.mode] if holdout_fraction is None else holdout_fraction
+    fit_on, holdout = _split(traces, fraction, seed)
+    schema = ckpt.channel_schema()
+    envelope = schema.envelope() if declared_envelope else None
+    exogenous = np.isin(np.arange(len(ckpt.dim_names)), schema.indices("command"))
+    return fit_calibration(fit_on, ckpt.dim_names, config, holdout=holdout, envelope=envelope,
+                           dt=ckpt.dt, exogenous=exogenous)  # fmt: skip
+
+
+MAX_FOLDS = 10
+"""Folds of :func:`cross_validate` (fewer when there are fewer pieces)."""
+
+
+@dataclass(frozen=True)
+class CrossValidated:
+    """Alarm events of pieces scored by gates fitted without them (:func:`cross_validate`)."""
+
+    rate: AlarmRate
+    folds: int
+    flagged_steps: int
+    steps: int
+    piece_events: tuple[int, ...] = ()
+    """Alarm events of each piece, in the order given."""
+
+
+def cross_validate(ckpt: Checkpoint, traces: list, config: GateConfig,
+                   folds: int = MAX_FOLDS) -> CrossValidated:  # fmt: skip
+    """K-fold cross-validated false alarms over score ``traces`` (pieces of nominal operation).
+
+    The pieces, in time order, are cut into K contiguous blocks (K = ``folds``, at most the
+    number of pieces); each block is scored by gates fitted, with the deployed rule
+    (:func:`fit_traces`), on all the other pieces. Contiguous blocks, because neighbouring
+    pieces are alike: a piece scored beside its own neighbour in the fit would be scored by gates
+    that have seen it, where deployment meets later, unseen operation. A fold fits on all its
+    pieces (a per-hour hold-out only checks a fit, which the fold itself does), except in
+    ``target_far`` mode, where the hold-out chooses the operating point. With ten folds every fit
+    sees 90 % of the data, close to the final calibration on all of it, so the estimate is not
+    inflated the way a two-fold split's is: gates fitted on half the pieces are tighter (their
+    maxima and tails are seen on half the data)."""
+    if len(traces) < 2:
+        raise DataError(f"{len(traces)} piece(s) of nominal data: cross-validation needs two")
+    k = max(2, min(folds, len(traces)))
+    # a per-hour hold-out only checks the fit (the fold is that check); a target-FAR hold-out
+    # chooses the operating point, so it is part of the rule
+    fraction = HOLDOUT_FRACTION["target_far"] if config.mode == "target_far" else 0.0
+    rate, flagged, steps = None, 0, 0
+    per_piece = [0] * len(traces)
+    for block in np.array_split(np.arange(len(traces)), k):
+        held = set(block.tolist())
+        test = [traces[i] for i in block]
+        fit = [t for i, t in enumerate(traces) if i not in held]
+        with warnings.catch_warnings():  # short folds warn; the caller reports the result once
+            warnings.simplefilter("ignore")
+            cal = fit_traces(ckpt, fit, config, holdout_fraction=fraction)
+        streams = cal.stream(test)
+        for i, r in zip(block, streams):
+            per_piece[i] = count_alarms([r], ckpt.dt, config.event_gap_s).events
+        fold = count_alarms(streams, ckpt.dt, config.event_gap_s, config.confidence)
+        rate = fold if rate is None else rate + fold
+        flagged += sum(int((r["risk"] > 1.0).sum()) for r in streams)
+        steps += sum(int(r["risk"].size) for r in streams)
+    return CrossValidated(rate, k, flagged, steps, tuple(per_piece))
 
 
 def adapt_checkpoint(
@@ -101,4 +172,5 @@ def _finish(calib: Calibration, nominal: Episodes, dropped: int) -> None:
                                       seconds=float(nominal.n_steps * nominal.dt))
 
 
-__all__ = ["adapt_checkpoint", "calibrate_checkpoint", "split_indices"]
+__all__ = ["CrossValidated", "adapt_checkpoint", "calibrate_checkpoint", "cross_validate",
+           "fit_traces", "split_indices"]

@@ -1,9 +1,9 @@
 """Deployment calibration from verified nominal real logs, with false alarms per hour.
 
 The thresholds are refitted on all the logs (no retraining). The false-alarm rate is measured
-honestly by two-fold cross-validation over ``chunk_s`` pieces of the logs: thresholds fitted on
-the even chunks count alarm events on the odd ones and vice versa. Each fold's thresholds see
-half the data, so the estimate is, if anything, pessimistic for the final calibration. The count
+honestly by ten-fold cross-validation over ``chunk_s`` pieces of the logs
+(:func:`rapt.monitor.calibrate.cross_validate`): the alarm events of each fold's pieces are
+counted with thresholds fitted on the other pieces, which see 90 % of the data. The count
 k over H hours gives k / H false alarms per hour and a one-sided Poisson upper bound; a log too
 short to show the requested rate at the requested confidence gets a warning (with no alarm at
 all, showing r per hour at 95 % takes about 3 / r hours of data). Alarm events, the bound and
@@ -21,13 +21,13 @@ from collections.abc import Sequence
 from typing import Any
 
 from rapt._text import duration
-from rapt.calibrate.alarms import count_alarms, exposure_needed
-from rapt.calibrate.gates import GateConfig, fit_calibration, updated_config
+from rapt.calibrate.alarms import exposure_needed
+from rapt.calibrate.gates import GateConfig, updated_config
 from rapt.calibrate.report import DeploymentReport
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
 from rapt.errors import DataError
-from rapt.monitor.calibrate import calibrate_checkpoint
+from rapt.monitor.calibrate import calibrate_checkpoint, cross_validate
 from rapt.monitor.scorer import Scorer
 
 
@@ -79,19 +79,9 @@ def calibrate_from_logs(
             f"give {len(chunks)} chunk of {chunk_s:g} s; record longer runs or lower "
             "--chunk-s"
         )
-    traces = Scorer(ckpt).score_episodes(chunks)
-    folds = [list(range(0, len(traces), 2)), list(range(1, len(traces), 2))]
-    rate = None
-    # each fold uses the same rule as the final calibration, declared envelope included, so the
-    # count measures the gates that will be deployed
-    envelope = ckpt.channel_schema().envelope()
-    for fit_idx, test_idx in (folds, folds[::-1]):
-        cal = fit_calibration(
-            [traces[i] for i in fit_idx], ckpt.dim_names, cfg, envelope=envelope, dt=nominal.dt
-        )
-        fold = count_alarms(cal.stream([traces[i] for i in test_idx]), nominal.dt,
-                            cfg.event_gap_s, confidence)  # fmt: skip
-        rate = fold if rate is None else rate + fold
+    # each fold uses the same rule as the final calibration (declared envelope, commands out of
+    # the model gates), so the count measures the gates that will be deployed
+    rate = cross_validate(ckpt, Scorer(ckpt).score_episodes(chunks), cfg).rate
     hours = rate.hours
     with warnings.catch_warnings():  # the report below says it with the cross-validated count
         warnings.filterwarnings("ignore", ".* of nominal calibration data: the boundary")
