@@ -17,6 +17,7 @@ import numpy as np
 
 from rapt._deps import require
 from rapt.data.episodes import Episodes
+from rapt.envelopes import TYPICAL_GYRO_RANGE
 from rapt.errors import DataError
 from rapt.robot_io import mapping as _mapping
 from rapt.robot_io.mapping import Mapping, mapping_from_dict
@@ -57,6 +58,7 @@ def g1_mapping_dict(command: bool = True) -> dict:
             "field": "imu_state.quaternion",
             "convert": "gravity_from_quat_wxyz",
             "group": "imu",
+            "envelope": [-1.0, 1.0],  # a unit vector
         },
     ]
     if command:
@@ -97,12 +99,31 @@ def g1_mapping_dict(command: bool = True) -> dict:
             "group": groups,
         },
     ]
-    return {
+    out = {
         "rate_hz": 50,
         "joints": list(G1_JOINTS),
+        # the IMU's full-scale range and, where the G1 description is installed, its URDF's joint
+        # limits: the same declared envelope as the simulator's schema (the last action's clip
+        # belongs to the policy, so it is left to the user's mapping)
+        "gyro_range": TYPICAL_GYRO_RANGE,
         "observation": obs,
         "action": [{"names": "act_{joint}", "topic": ACTION_TOPIC, "field": "data"}],
     }
+    urdf = g1_urdf()
+    if urdf is not None:
+        out["urdf"] = str(urdf)
+    return out
+
+
+def g1_urdf() -> Path | None:
+    """The G1 29-DoF URDF of the installed ``holosoma`` package (the ``sim`` extra), or None."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("holosoma")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    path = Path(next(iter(spec.submodule_search_locations))) / "data/robots/g1/g1_29dof.urdf"
+    return path if path.is_file() else None
 
 
 def g1_mapping(command: bool = True) -> Mapping:
