@@ -7,7 +7,8 @@ on the first part with the CLI's defaults, ``rapt calibrate-logs`` on the next p
 held-out rest that neither saw:
 
 - the share of nominal steps that alarm (``rapt score``), with the alarm events;
-- the calibration's own cross-validated rate and bound, beside the held-out rate;
+- the calibration's own cross-validated rate and bound, beside the held-out rate and its bound,
+  and whether each lies within the other's bound;
 - an injected gyro bias (0.3 rad/s on z) and a frozen channel (the gyro held at its last value),
   each from the middle of the held-out part: caught or not, and the delay.
 
@@ -71,6 +72,7 @@ def inject(streams, t0_ns, onset_s, kind):
 
 
 def run_log(name, logs: Path, out: Path) -> dict:
+    from rapt.calibrate.alarms import poisson_upper
     from rapt.robot_io.extract import read_streams
     from rapt.robot_io.mapping import load_mapping
 
@@ -91,6 +93,10 @@ def run_log(name, logs: Path, out: Path) -> dict:
     s = json.loads(summary.read_text())
     cal = json.loads(cal_json.read_text())
 
+    held_h = s["steps"] / float(load_mapping(m_path).rate_hz) / 3600.0
+    held_rate = s["alarm_events"] / held_h
+    held_upper = poisson_upper(s["alarm_events"], held_h)
+
     mapping = load_mapping(m_path)
     streams = read_streams(log, mapping)
     t0 = min(int(x.times[0]) for x in streams if x.times.size)
@@ -108,8 +114,12 @@ def run_log(name, logs: Path, out: Path) -> dict:
         "held_out_s": round(s["steps"] / float(mapping.rate_hz), 1),
         "held_out_steps": s["steps"], "anomalous_fraction": s["anomalous_fraction"],
         "alarm_events": s["alarm_events"],
-        "calibration": {k: cal.get(k) for k in ("achieved_per_hour", "upper_per_hour",
-                                               "holdout_alarm_events", "target_per_hour")},
+        "calibration": {k: cal.get(k) for k in ("chunks", "cv_false_alarms", "false_alarms_per_hour",
+                                               "false_alarms_per_hour_upper", "target_per_hour")},
+        "held_out_per_hour": held_rate, "held_out_per_hour_upper": held_upper,
+        # each rate within the other's upper bound
+        "rates_agree": bool(held_rate <= cal["false_alarms_per_hour_upper"]
+                            and cal["false_alarms_per_hour"] <= held_upper),
         "faults": faults, "train_tail": train_out.strip().splitlines()[-12:],
         "calibrate_tail": cal_out.strip().splitlines()[-8:],
     }
@@ -124,12 +134,16 @@ def main() -> None:
     a = ap.parse_args()
     rows = {name: run_log(name, a.logs, a.out) for name in a.only}
     print(f"{'log':8} {'train':>6} {'calib':>6} {'held-out':>9} {'anomalous':>10} {'events':>6}"
+          f" {'held-out /h (bound)':>20} {'cross-val. /h (bound)':>22} {'agree':>6}"
           f" {'gyro bias':>10} {'frozen gyro':>12}")
     for name, r in rows.items():
-        f = r["faults"]
+        f, c = r["faults"], r["calibration"]
         cell = {k: f"{f[k]['delay_s']:.2f} s" if f[k]["caught"] else "missed" for k in f}
         print(f"{name:8} {r['train_s']:6.0f} {r['calibration_s']:6.0f} {r['held_out_s']:9.1f} "
               f"{100 * r['anomalous_fraction']:9.2f}% {r['alarm_events']:6d} "
+              f"{r['held_out_per_hour']:>9.0f} ({r['held_out_per_hour_upper']:>7.0f}) "
+              f"{c['false_alarms_per_hour']:>10.0f} ({c['false_alarms_per_hour_upper']:>8.0f}) "
+              f"{'yes' if r['rates_agree'] else 'no':>6} "
               f"{cell['gyro_bias']:>10} {cell['frozen_gyro']:>12}")
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
