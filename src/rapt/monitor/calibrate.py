@@ -28,9 +28,16 @@ operating point."""
 
 
 def _nominal(episodes: Episodes) -> tuple[Episodes, int]:
-    keep = np.flatnonzero(episodes.labels == 0)
+    """The episodes of nominal operation, and how many others were left out: those labelled
+    anomalous and those recorded as ending in a fall (``meta["fell"]``). A fall's last seconds
+    are far outside nominal operation; a single one among minutes of deployment runs would set
+    the upper score quantiles that adaptation matches, and blunt every gate."""
+    meta = episodes.meta or [{}] * len(episodes)
+    fell = np.array([bool(m.get("fell", False)) for m in meta], bool)
+    keep = np.flatnonzero((episodes.labels == 0) & ~fell)
     if keep.size == 0:
-        raise DataError(f"{episodes.source}: no nominal episodes (all are labelled anomalous)")
+        raise DataError(f"{episodes.source}: no nominal episodes (all are labelled anomalous or "
+                        "end in a fall)")  # fmt: skip
     return episodes.select(keep), len(episodes) - keep.size
 
 
@@ -56,7 +63,7 @@ def calibrate_checkpoint(
     A share of the episodes (``holdout_fraction``; by default 30 % in ``per_hour`` mode, 50 % in
     ``target_far`` mode) is held out: per-hour calibrations report the false-alarm rate measured
     on it, target-FAR calibrations choose their operating point on it, so neither is measured on
-    the data that set the thresholds. Episodes labelled anomalous are left out (and counted).
+    the data that set the thresholds. Episodes labelled anomalous or ending in a fall are left out (and counted).
     ``declared_envelope``: the range gate uses the checkpoint's declared channel envelope where
     there is one (off: observed ranges everywhere, for the ablation).
     """
