@@ -96,3 +96,26 @@ def test_adaptation_stops_a_noisier_deployment_from_alarming(dynamics_ckpt, nomi
     after = _events_per_hour(adapted.require_calibration(), Scorer(adapted).score_episodes(fresh))
     assert before > 5.0  # promised 1/h
     assert after <= max(3.0, cal.report["per_hour_upper_bound"]) and after < before / 3
+
+
+def test_a_deployment_run_that_ends_in_a_fall_does_not_blunt_the_adaptation(dynamics_ckpt,
+                                                                          nominal_calib):
+    """Minutes of deployment runs with one that fell (its last seconds far off nominal): the run
+    is left out and counted, so the adapted gates are those of the runs that stayed up."""
+    from rapt.data import Episodes
+    from rapt.data.synthetic import generate_oscillators
+    from rapt.monitor.calibrate import adapt_checkpoint, calibrate_checkpoint
+
+    ckpt, _ = calibrate_checkpoint(dynamics_ckpt, nominal_calib, GateConfig(target_per_hour=1.0))
+    runs = generate_oscillators(30, 10.0, seed=12)
+    obs = runs.obs[0].copy()
+    obs[-150:] += np.random.default_rng(0).normal(0.0, 5.0, obs[-150:].shape).astype(np.float32)
+    fall = Episodes([obs], runs.dim_names, [runs.actions[0]], runs.action_names, runs.dt,
+                    meta=[{"fell": True, "fall_step": len(obs) - 1}])  # fmt: skip
+    _, clean = adapt_checkpoint(ckpt, runs)
+    _, with_fall = adapt_checkpoint(ckpt, Episodes.concat([runs, fall]))
+    assert with_fall.report.dropped_anomalous == 1
+    np.testing.assert_allclose(with_fall.local_thr, clean.local_thr)
+    fall.meta = [{}]  # the same run, not recorded as a fall, stretches the adapted gates
+    _, unmarked = adapt_checkpoint(ckpt, Episodes.concat([runs, fall]))
+    assert unmarked.report["adaptation"]["max_inflation"] > clean.report["adaptation"]["max_inflation"]
