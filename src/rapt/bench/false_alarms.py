@@ -51,7 +51,8 @@ class StudyConfig:
     """1,800 walks of 20 s: 10 hours of nominal operation."""
     test_faulted: int = 400
     shifted_deploy: int = 30
-    """Deployment calibration runs of the shifted domain (30 x 20 s = 10 minutes)."""
+    """Deployment calibration runs of each Protocol B domain (30 x 20 s = 10 minutes); the
+    ``shifted_*`` sizes apply to every domain in :attr:`protocol_b_domains`."""
     shifted_nominal: int = 180
     shifted_faulted: int = 150
     preset: str = "cpu"
@@ -147,7 +148,8 @@ FALL_WINDOW_S = 3.0
 before a fall, not a false alarm, in the ``standing`` figures (the raw figures count it)."""
 
 
-def with_falls(metrics: dict[str, Any], streams: list, episodes: Episodes, cal) -> dict[str, Any]:
+def with_falls(metrics: dict[str, Any], streams: list, episodes: Episodes,
+               config: GateConfig) -> dict[str, Any]:  # fmt: skip
     """``metrics`` (of :func:`rapt.evaluate.report.deployment_metrics`) with the nominal runs that
     fell split out: ``nominal_falls``, ``alarms_before_fall`` (events starting within
     :data:`FALL_WINDOW_S` of a fall) and the false-alarm rate without them (``standing_*``).
@@ -155,7 +157,7 @@ def with_falls(metrics: dict[str, Any], streams: list, episodes: Episodes, cal) 
     seconds before such a fall is the monitor doing its job, so both figures are reported."""
     from rapt.calibrate.alarms import event_starts, gap_steps, poisson_upper
 
-    gap = gap_steps(cal.config.event_gap_s, episodes.dt)
+    gap = gap_steps(config.event_gap_s, episodes.dt)
     window = int(round(FALL_WINDOW_S / episodes.dt))
     falls = before = events = steps = 0
     for i in range(len(episodes)):
@@ -177,14 +179,14 @@ def with_falls(metrics: dict[str, Any], streams: list, episodes: Episodes, cal) 
             "standing_false_alarm_events": events,
             "standing_false_alarms_per_hour": events / hours if hours else None,
             "standing_false_alarms_per_hour_upper":
-                poisson_upper(events, hours, cal.config.confidence) if hours else None}  # fmt: skip
+                poisson_upper(events, hours, config.confidence) if hours else None}  # fmt: skip
 
 
 def _metrics(cal, tr: list, eps: Episodes) -> dict[str, Any]:
     from rapt.evaluate.report import deployment_metrics
 
     streams = cal.stream(tr)
-    return with_falls(deployment_metrics(streams, eps, cal), streams, eps, cal)
+    return with_falls(deployment_metrics(streams, eps, cal), streams, eps, cal.config)
 
 
 def run_variant(ckpt, calib: Episodes, traces: dict[str, tuple[Episodes, list]], cfg: GateConfig,

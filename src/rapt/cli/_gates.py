@@ -3,7 +3,7 @@
 Every field becomes an option, named after the field, typed from its annotation and explained by
 its docstring, so a new gate setting is on the command line with no edit here. Each option
 defaults to "not given": a recalibration keeps the checkpoint's current value
-(:func:`rapt.robot_io.calibrate_logs.recalibration_config`), else the field's default.
+(:func:`rapt.monitor.calibrate.recalibration_config`), else the field's default.
 
 A few spellings are older than this adapter and kept: ``use_X`` is ``--X/--no-X``,
 ``warmup_steps`` also answers to ``--warmup``, and ``persistence_k`` / ``persistence_n`` are one

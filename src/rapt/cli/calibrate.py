@@ -87,10 +87,9 @@ def calibrate(
         raise ConfigError(f"gate settings {sorted(gates)} given with --adapt, which keeps the "
                           "existing calibration's gates; recalibrate without --adapt to change "
                           "them")  # fmt: skip
-    base = ckpt.calibration.config if ckpt.calibration is not None else GateConfig()
-    from rapt.calibrate.gates import updated_config
+    from rapt.monitor.calibrate import recalibration_config
 
-    cfg, changed = updated_config(base, **gates)
+    cfg, changed = recalibration_config(ckpt, **gates)
     kept = ("set here: " + ", ".join(changed) + "; the rest kept") if changed else "kept"
     schema_given = [o for o, v in (("--schema", schema_file), ("--roles", roles), ("--urdf", urdf),
                                    ("--joint-offsets", joint_offsets), ("--gyro-range", gyro_range),

@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from rapt.calibrate.adapt import adapt_calibration
 from rapt.calibrate.alarms import AlarmRate, count_alarms
-from rapt.calibrate.gates import Calibration, GateConfig, fit_calibration
+from rapt.calibrate.gates import Calibration, GateConfig, fit_calibration, updated_config
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
 from rapt.data.splits import split_indices
@@ -75,6 +76,14 @@ def calibrate_checkpoint(
     if calib.report.warning:
         warnings.warn(calib.report.warning, RuntimeWarning, stacklevel=2)
     return ckpt.with_calibration(calib), calib
+
+
+def recalibration_config(ckpt: Checkpoint, **given: Any) -> tuple[GateConfig, list[str]]:
+    """The checkpoint's gate configuration (the defaults when uncalibrated) with only the
+    settings given (not None) replaced (:func:`rapt.calibrate.gates.updated_config`): a
+    recalibration, on episodes or on logs, never resets a setting chosen earlier."""
+    return updated_config(ckpt.calibration.config if ckpt.calibration is not None else None,
+                          **given)  # fmt: skip
 
 
 def fit_traces(
@@ -144,9 +153,9 @@ def cross_validate(ckpt: Checkpoint, traces: list, config: GateConfig,
             cal = fit_traces(ckpt, fit, config, holdout_fraction=fraction)
         streams = cal.stream(test)
         for i, r in zip(block, streams):
-            per_piece[i] = count_alarms([r], ckpt.dt, config.event_gap_s).events
-        fold = count_alarms(streams, ckpt.dt, config.event_gap_s, config.confidence)
-        rate = fold if rate is None else rate + fold
+            piece = count_alarms([r], ckpt.dt, config.event_gap_s, config.confidence)
+            per_piece[i] = piece.events
+            rate = piece if rate is None else rate + piece
         flagged += sum(int((r["risk"] > 1.0).sum()) for r in streams)
         steps += sum(int(r["risk"].size) for r in streams)
     return CrossValidated(rate, k, flagged, steps, tuple(per_piece))
@@ -180,4 +189,4 @@ def _finish(calib: Calibration, nominal: Episodes, dropped: int) -> None:
 
 
 __all__ = ["CrossValidated", "adapt_checkpoint", "calibrate_checkpoint", "cross_validate",
-           "fit_traces", "split_indices"]
+           "fit_traces", "recalibration_config", "split_indices"]

@@ -121,6 +121,22 @@ G1_FEET = ("left_ankle_roll_link", "right_ankle_roll_link")
 """The G1's foot bodies (their frames are parallel to the pelvis at the zero pose)."""
 
 
+class _Unchanged:
+    """How many consecutive steps a reading has repeated exactly (a frozen sensor)."""
+
+    def __init__(self, n: int) -> None:
+        self.count = 0
+        self._last = np.full(n, np.nan)
+
+    def update(self, value: np.ndarray) -> int:
+        if np.array_equal(value, self._last):
+            self.count += 1
+        else:
+            self.count = 0
+            self._last[:] = value
+        return self.count
+
+
 class OrientationEstimator:
     """Projected gravity and angular rate of the base from the joint encoders and the gyro.
 
@@ -226,13 +242,11 @@ class OrientationEstimator:
         """Mean angle (degrees) between the gravity reading and the kinematic tilt over the first
         steps after the IMU was named."""
         self._named_steps, self._disagree_sum = 0, 0.0
-        self._same_grav = 0
-        self._last_grav = np.full(3, np.nan)
+        self._grav_unchanged = _Unchanged(3)
         self._g_imu = np.array([0.0, 0.0, -1.0])
         self.gyro_frozen = False
         """The gyro reading has not changed for ``frozen_steps``: its rate is not used."""
-        self._same = 0
-        self._last_gyro = np.full(3, np.nan)
+        self._gyro_unchanged = _Unchanged(3)
         self.data.qpos[:] = 0.0
         self.data.qpos[3] = 1.0  # the base at the origin, level: positions are in its frame
         self.data.qvel[:] = 0.0
@@ -291,12 +305,7 @@ class OrientationEstimator:
         obs = np.asarray(obs)
         cfg, dt = self.config, self.dt
         gyro = obs[self.gyro_idx].astype(np.float64)
-        if np.array_equal(gyro, self._last_gyro):
-            self._same += 1
-        else:
-            self._same = 0
-            self._last_gyro[:] = gyro
-        self.gyro_frozen = self._same >= cfg.frozen_steps
+        self.gyro_frozen = self._gyro_unchanged.update(gyro) >= cfg.frozen_steps
         use_gyro = trust_imu or not self.gyro_frozen
         # the rate that helps pick the stance foot: the trusted gyro, else the last estimate when
         # it is the kinematic one (a named gyro may still carry a bias the state has not learned)
@@ -377,18 +386,14 @@ class OrientationEstimator:
         that a reading that freezes is replaced from then on."""
         cfg = self.config
         r = obs[self.grav_idx].astype(np.float64)
-        if np.array_equal(r, self._last_grav):
-            self._same_grav += 1
-        else:
-            self._same_grav = 0
-            self._last_grav[:] = r
+        grav_same = self._grav_unchanged.update(r)
         n = math.sqrt(float(r @ r))
         if trust_imu:
             self._named_steps, self._disagree_sum = 0, 0.0
             self.gravity_reading_ok = False  # (not used while trusted)
             return
         self._named_steps += 1
-        if n < 0.5 or self._same_grav >= cfg.frozen_steps:
+        if n < 0.5 or grav_same >= cfg.frozen_steps:
             self.gravity_reading_ok = False
             self._named_steps = self._decide_steps + 1  # decided: replaced
             return

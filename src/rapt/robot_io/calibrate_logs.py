@@ -18,16 +18,15 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Sequence
-from typing import Any
 
 from rapt._text import duration
 from rapt.calibrate.alarms import exposure_needed
-from rapt.calibrate.gates import GateConfig, updated_config
+from rapt.calibrate.gates import GateConfig
 from rapt.calibrate.report import DeploymentReport
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
 from rapt.errors import DataError
-from rapt.monitor.calibrate import calibrate_checkpoint, cross_validate
+from rapt.monitor.calibrate import calibrate_checkpoint, cross_validate, recalibration_config
 from rapt.monitor.scorer import Scorer
 
 
@@ -49,13 +48,6 @@ def chunk_episodes(episodes: Episodes, chunk_steps: int) -> Episodes:
         dt=episodes.dt,
         source=episodes.source,
     )
-
-
-def recalibration_config(ckpt: Checkpoint, **given: Any) -> tuple[GateConfig, list[str]]:
-    """The checkpoint's gate configuration (the defaults when uncalibrated) with only the
-    settings given (not None) replaced (:func:`rapt.calibrate.gates.updated_config`)."""
-    return updated_config(ckpt.calibration.config if ckpt.calibration is not None else None,
-                          **given)  # fmt: skip
 
 
 def calibrate_from_logs(

@@ -22,7 +22,7 @@ from rapt.errors import DataError
 from rapt.robot_io import mapping as _mapping
 from rapt.robot_io.mapping import Mapping, mapping_from_dict
 from rapt.robot_io.messages import encoder, schema_text, short_name
-from rapt.robots.g1 import JOINT_BODY_PARTS
+from rapt.robots.g1 import JOINT_BODY_PARTS, installed_urdf
 from rapt.robots.g1 import JOINTS as G1_JOINTS  # noqa: F401 (re-exported)
 
 """LowState motor slots 0-28 of the 29-DoF G1."""
@@ -109,21 +109,12 @@ def g1_mapping_dict(command: bool = True) -> dict:
         "observation": obs,
         "action": [{"names": "act_{joint}", "topic": ACTION_TOPIC, "field": "data"}],
     }
-    urdf = g1_urdf()
+    urdf = installed_urdf()
     if urdf is not None:
         out["urdf"] = str(urdf)
     return out
 
 
-def g1_urdf() -> Path | None:
-    """The G1 29-DoF URDF of the installed ``holosoma`` package (the ``sim`` extra), or None."""
-    import importlib.util
-
-    spec = importlib.util.find_spec("holosoma")
-    if spec is None or not spec.submodule_search_locations:
-        return None
-    path = Path(next(iter(spec.submodule_search_locations))) / "data/robots/g1/g1_29dof.urdf"
-    return path if path.is_file() else None
 
 
 def g1_mapping(command: bool = True) -> Mapping:

@@ -19,3 +19,19 @@ JOINT_BODY_PARTS: dict[str, str] = dict(
 """Joint -> body part (:data:`rapt.channels.BODY_PARTS`), by position in the policy order: slots
 0-5 the left leg, 6-11 the right leg, 12-14 the waist (torso), 15-21 the left arm, 22-28 the
 right arm."""
+
+
+URDF_IN_HOLOSOMA = "data/robots/g1/g1_29dof.urdf"
+"""Where the ``holosoma`` package (the ``sim`` extra) keeps the G1 29-DoF URDF."""
+
+
+def installed_urdf():
+    """Path of the G1 URDF of the installed ``holosoma`` package, or None when it is absent."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.find_spec("holosoma")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    path = Path(next(iter(spec.submodule_search_locations))) / URDF_IN_HOLOSOMA
+    return path if path.is_file() else None

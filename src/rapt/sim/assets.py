@@ -68,7 +68,9 @@ def robot_xml() -> Path:
 def robot_urdf() -> Path:
     """Path of the G1 29-DoF URDF (its joint position, velocity and effort limits declare the
     monitor's envelope, :func:`rapt.sim.sensors.channel_schema`)."""
-    return _existing(_package_dir("holosoma") / "data" / "robots" / "g1" / "g1_29dof.urdf")
+    from rapt.robots.g1 import URDF_IN_HOLOSOMA
+
+    return _existing(_package_dir("holosoma") / URDF_IN_HOLOSOMA)
 
 
 def mjlab_robot_files() -> tuple[Path, Path]:
