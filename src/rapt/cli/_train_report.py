@@ -28,17 +28,16 @@ def _pieces(held: Episodes, chunk_s: float, min_steps: int) -> Episodes:
     return chunk_episodes(held, max(min_steps, int(round(piece_s / held.dt))))
 
 
-def heldout_cv(ckpt: Checkpoint, held: Episodes, gate_cfg, chunk_s: float = 10.0,
-               confidence: float = 0.95) -> dict[str, Any]:  # fmt: skip
+def heldout_cv(ckpt: Checkpoint, held: Episodes, gate_cfg, chunk_s: float = 10.0) -> dict[str, Any]:
     """Cross-validated alarm events per hour (:func:`rapt.monitor.calibrate.cross_validate`),
-    with the upper bound, over ``held``."""
+    with the upper bound at the gates' ``confidence``, over ``held``."""
     from rapt.monitor.calibrate import cross_validate
     from rapt.monitor.scorer import Scorer
 
     chunks = _pieces(held, chunk_s, gate_cfg.warmup_steps + 2)
     rep: dict[str, Any] = {"pieces": len(chunks), "held_out_minutes": held.n_steps * held.dt / 60,
-                           "confidence": confidence,
-                           "target_per_hour": getattr(gate_cfg, "target_per_hour", None)}  # fmt: skip
+                           "confidence": gate_cfg.confidence,
+                           "target_per_hour": gate_cfg.target_per_hour}  # fmt: skip
     if len(chunks) < 2:
         rep["warning"] = (f"{held.n_steps * held.dt:.1f} s of held-out data: too little to "
                           "cross-validate the false-alarm rate; record more nominal data")

@@ -103,19 +103,18 @@ def train(
     if calibrate:
         import warnings
 
-        from rapt.calibrate import GateConfig
         from rapt.cli._train_report import heldout_cv
         from rapt.data import Episodes
 
         with warnings.catch_warnings(record=True) as caught:  # shown after the held-out figure
             warnings.simplefilter("always")
             ckpt, cal = calibrate_checkpoint(ckpt, split.calib)
-            cv = heldout_cv(ckpt, Episodes.concat([split.val, split.calib]), GateConfig())
+            cv = heldout_cv(ckpt, Episodes.concat([split.val, split.calib]), cal.config)
         ckpt.train_config["heldout_cv"] = cv
     ckpt.save(out)
     from rapt.cli._train_report import train_summary
 
-    for line in train_summary(ckpt.train_config, cv, GateConfig().target_per_hour if cv else None):
+    for line in train_summary(ckpt.train_config, cv, None):  # the target is the one in cv
         console.print(line, highlight=False)
     for w in caught if calibrate else []:
         warnings.showwarning(w.message, w.category, w.filename, w.lineno)
