@@ -65,6 +65,8 @@ def test_pre_typed_reports_write_back_the_same_keys_and_values(tmp_path):
         old = _stored(src)
         saved = Checkpoint.load(src).save(tmp_path / src.name)
         new = _stored(saved)
+        cfg_new, cfg_old = new.pop("config"), old.pop("config")
+        assert {k: cfg_new[k] for k in cfg_old} == cfg_old  # settings added later only add
         assert {k: v for k, v in new.items() if k != "report"} == {
             k: v for k, v in old.items() if k != "report"}  # fmt: skip
         dep_new = new["report"].pop("deployment", None)

@@ -102,3 +102,49 @@ def test_declared_channels_are_watched_whatever_the_observed_range_decides():
         assert cal.range_hi[0] == pytest.approx(3.6)  # the declared limit and its 10 % margin
         assert set(cal.report["range_observed_off"]) == set(NAMES[1:])
         assert cal.report["range_observed_per_hour"] == 0.0
+
+
+def _passing_envelope():
+    """Well-mixing channels of unit scale; c0 declared at +-1, which the nominal data passes
+    (the way a simulated dance passes the G1's rated knee speed), c1 declared at +-10."""
+    lo, hi = np.full(D, np.nan), np.full(D, np.nan)
+    lo[:2], hi[:2] = (-1.0, -10.0), (1.0, 10.0)
+    return lo, hi
+
+
+def test_a_declared_envelope_the_nominal_data_passes_becomes_an_observed_range_and_is_reported():
+    rng = np.random.default_rng(4)
+    eps, fresh = _episodes("ar", rng, 30), _episodes("ar", rng, 30)
+    for mode in ("per_hour", "envelope"):
+        cal = fit_calibration(eps, NAMES, GateConfig(mode=mode, use_cusum=False),
+                              envelope=_passing_envelope(), dt=DT)  # fmt: skip
+        rep = cal.report
+        assert [c["channel"] for c in rep["range_conflicts"]] == ["c0"]
+        seen = rep["range_conflicts"][0]["seen"]
+        assert seen[1] > 1.2 and rep["range_conflicts"][0]["declared"] == [-1.0, 1.0]
+        assert rep["range_declared"] == 1  # only c1 is still a declared limit
+        assert cal.range_hi[0] >= seen[1] and cal.range_lo[0] <= seen[0]  # covers the data
+        assert cal.range_hi[1] == pytest.approx(12.0)  # the other envelope untouched
+        assert any("passes the declared envelope on 1 channel" in n for n in rep.notes)
+        if mode == "per_hour":
+            assert "c0" in rep["range_observed"] + rep["range_observed_off"]
+            assert rep["range_declared_mask"] == [0, 1, 0, 0]
+        assert _range_events(cal, fresh) <= 1
+
+
+def test_keeping_a_passed_declared_envelope_alarms_on_nominal_data_and_says_so():
+    rng = np.random.default_rng(4)
+    eps = _episodes("ar", rng, 30)
+    cal = fit_calibration(eps, NAMES, GateConfig(use_cusum=False, declared_conflict="keep"),
+                          envelope=_passing_envelope(), dt=DT)  # fmt: skip
+    assert cal.range_hi[0] == pytest.approx(1.2) and cal.report["range_declared"] == 2
+    assert [c["channel"] for c in cal.report["range_conflicts"]] == ["c0"]
+    assert any("declared bounds stay" in n for n in cal.report.notes)
+    assert _range_events(cal, eps) > 10
+
+
+def test_declared_conflict_names_its_choices():
+    from rapt.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="observe or keep"):
+        GateConfig(declared_conflict="widen")

@@ -44,6 +44,7 @@ Mode = Literal["per_hour", "envelope", "target_far"]
 MODES = get_args(Mode)
 """The ways to set the operating point (module docstring)."""
 RangeUndeclared = Literal["auto", "on", "off"]
+DeclaredConflict = Literal["observe", "keep"]
 
 
 def parse_persistence(text: str) -> tuple[int, int]:
@@ -95,6 +96,13 @@ class GateConfig:
     """Fraction of each observed range added on both sides (channels without a declared envelope)."""
     declared_margin: float = 0.1
     """Fraction of a declared envelope's width added on both sides (sensor noise, limit compliance)."""
+    declared_conflict: DeclaredConflict = "observe"
+    """A channel whose nominal calibration data passes its declared envelope (beyond
+    ``declared_margin``): the robot description and the data disagree, e.g. a simulator that
+    does not enforce a velocity limit. ``observe``: its bounds cover both the envelope and the
+    data, and count as an observed range (its share of the budget, and in ``per_hour`` mode its
+    check at a longer deployment); the report names the channel and what the data reached.
+    ``keep``: the declared bounds stay, and the calibration's own nominal data alarms on them."""
     range_share: float = 0.2
     """``per_hour`` mode: fraction of the per-hour budget given to the observed-range gate."""
     range_undeclared: RangeUndeclared = "auto"
@@ -138,6 +146,9 @@ class GateConfig:
             *rest, last = get_args(RangeUndeclared)
             raise ConfigError(f"range_undeclared={self.range_undeclared!r}; choose "
                               f"{', '.join(rest)} or {last}")  # fmt: skip
+        if self.declared_conflict not in get_args(DeclaredConflict):
+            raise ConfigError(f"declared_conflict={self.declared_conflict!r}; choose observe or "
+                              "keep")  # fmt: skip
         if self.declared_margin < 0:
             raise ConfigError(f"declared_margin={self.declared_margin}; must be >= 0")
         if not 0.0 < self.tail_p < 0.01:
@@ -394,15 +405,18 @@ def range_bounds(
     range_min_width: float = 0.05,
     envelope: tuple[np.ndarray, np.ndarray] | None = None,
     declared_margin: float = 0.1,
+    conflict: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Range-gate bounds (lo, hi), each (D,) float64.
 
     Where ``envelope`` (declared (lo, hi), NaN where undeclared) gives a limit, it is widened by
     ``declared_margin`` times its width on each side: a measured joint angle passes its limit by
-    the sensor noise and the limit's compliance, which is no fault. Elsewhere, from nominal raw observations (N, D): the per-dimension [min, max] widened by
-    ``range_margin`` times the range on each side, the range first floored at ``range_min_width``
-    (physical units) so a dimension that was constant during calibration does not alarm on tiny
-    changes.
+    the sensor noise and the limit's compliance, which is no fault. Elsewhere, from nominal raw
+    observations (N, D): the per-dimension [min, max] widened by ``range_margin`` times the range
+    on each side, the range first floored at ``range_min_width`` (physical units) so a dimension
+    that was constant during calibration does not alarm on tiny changes. On ``conflict``
+    channels (declared, but passed by the nominal data: :func:`declared_conflicts`) the bounds
+    cover both.
     """
     obs = np.asarray(obs, dtype=np.float64)
     lo, hi = obs.min(axis=0), obs.max(axis=0)
@@ -411,11 +425,21 @@ def range_bounds(
     half = 0.5 * width * (1.0 + 2.0 * range_margin)
     lo, hi = centre - half, centre + half
     if envelope is not None:
-        d_lo, d_hi = (np.asarray(e, np.float64) for e in envelope)
+        d_lo, d_hi = _padded(envelope, declared_margin)
         declared = np.isfinite(d_lo) & np.isfinite(d_hi)
-        pad = declared_margin * np.where(declared, d_hi - d_lo, 0.0)
-        lo, hi = np.where(declared, d_lo - pad, lo), np.where(declared, d_hi + pad, hi)
+        both = declared & (np.zeros(len(lo), bool) if conflict is None else conflict)
+        lo = np.where(both, np.minimum(lo, d_lo), np.where(declared, d_lo, lo))
+        hi = np.where(both, np.maximum(hi, d_hi), np.where(declared, d_hi, hi))
     return lo, hi
+
+
+def _padded(envelope: tuple[np.ndarray, np.ndarray],
+            declared_margin: float) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The declared envelope widened by ``declared_margin`` of its width on each side."""
+    d_lo, d_hi = (np.asarray(e, np.float64) for e in envelope)
+    declared = np.isfinite(d_lo) & np.isfinite(d_hi)
+    pad = declared_margin * np.where(declared, d_hi - d_lo, 0.0)
+    return d_lo - pad, d_hi + pad
 
 
 def declared_mask(envelope: tuple[np.ndarray, np.ndarray] | None, d: int) -> np.ndarray:
@@ -423,6 +447,45 @@ def declared_mask(envelope: tuple[np.ndarray, np.ndarray] | None, d: int) -> np.
     if envelope is None:
         return np.zeros(d, bool)
     return np.isfinite(np.asarray(envelope[0], float)) & np.isfinite(np.asarray(envelope[1], float))
+
+
+def declared_conflicts(obs: np.ndarray, envelope: tuple[np.ndarray, np.ndarray] | None,
+                       declared_margin: float) -> np.ndarray:  # fmt: skip
+    """(D,) bool: declared channels whose nominal values ``obs`` (N, D) pass the envelope widened
+    by ``declared_margin``."""
+    obs = np.asarray(obs, np.float64)
+    if envelope is None or obs.size == 0:
+        return np.zeros(obs.shape[-1], bool)
+    d_lo, d_hi = _padded(envelope, declared_margin)
+    declared = declared_mask(envelope, obs.shape[1])
+    with np.errstate(invalid="ignore"):
+        out = (obs.min(axis=0) < d_lo) | (obs.max(axis=0) > d_hi)
+    return declared & out
+
+
+def conflict_report(obs: np.ndarray, envelope: tuple[np.ndarray, np.ndarray],
+                    conflict: np.ndarray, dim_names: list[str]) -> list[dict[str, Any]]:  # fmt: skip
+    """Per conflicting channel: its declared limits and the range the nominal data reached."""
+    obs = np.asarray(obs, np.float64)
+    d_lo, d_hi = (np.asarray(e, np.float64) for e in envelope)
+    return [{"channel": dim_names[i], "declared": [float(d_lo[i]), float(d_hi[i])],
+             "seen": [float(obs[:, i].min()), float(obs[:, i].max())]}
+            for i in np.flatnonzero(conflict)]  # fmt: skip
+
+
+def conflict_note(conflicts: list[dict[str, Any]], cfg: GateConfig) -> str | None:
+    """The report's sentence on channels where the nominal data passed the declared envelope."""
+    if not conflicts:
+        return None
+    c = conflicts[0]
+    eg = (f"{c['channel']} reached {c['seen'][0]:.3g}..{c['seen'][1]:.3g} against the declared "
+          f"{c['declared'][0]:.3g}..{c['declared'][1]:.3g}")
+    then = ("their bounds cover both and count as observed ranges"
+            if cfg.declared_conflict == "observe" else
+            "the declared bounds stay (declared_conflict='keep'), so nominal operation alarms")
+    return (f"nominal calibration data passes the declared envelope on {len(conflicts)} "
+            f"channel(s) (e.g. {eg}): {then}. The robot description and the data disagree: "
+            "check the limits (--urdf, --schema), or a simulator that does not enforce them")
 
 
 def fit_calibration(
@@ -459,8 +522,13 @@ def fit_calibration(
     mean = scores.mean(axis=1)
     g_tau, g_sigma, g_base = float(mean.max()), float(mean.std()), float(np.median(mean))
     eps = 1e-6
+    conflict = (declared_conflicts(obs, envelope, cfg.declared_margin)
+                if cfg.declared_conflict == "observe" else np.zeros(len(dim_names), bool))
     range_lo, range_hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope,
-                                      cfg.declared_margin)  # fmt: skip
+                                      cfg.declared_margin, conflict)  # fmt: skip
+    conflicts = (conflict_report(obs, envelope, declared_conflicts(obs, envelope,
+                                                                   cfg.declared_margin),
+                                 list(dim_names)) if envelope is not None else [])  # fmt: skip
     calib = Calibration(
         config=cfg,
         dim_names=list(dim_names),
@@ -477,8 +545,9 @@ def fit_calibration(
         "sigma": sigma.tolist(),
         "tau_global": g_tau,
         "sigma_global": g_sigma,
-        "range_declared": int(declared_mask(envelope, len(dim_names)).sum()),
-    })  # fmt: skip
+        "range_declared": int((declared_mask(envelope, len(dim_names)) & ~conflict).sum()),
+        "range_conflicts": conflicts,
+    }, notes=tuple(n for n in [conflict_note(conflicts, cfg)] if n))  # fmt: skip
     if cfg.mode == "target_far":
         pool = holdout if holdout else traces
         peaks = np.sort([r["risk"].max() for r in calib.stream(pool)])[::-1]

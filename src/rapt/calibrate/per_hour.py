@@ -42,6 +42,9 @@ from rapt.calibrate.gates import (
     GateConfig,
     Trace,
     _scored_steps,
+    conflict_note,
+    conflict_report,
+    declared_conflicts,
     declared_mask,
     range_bounds,
 )
@@ -93,7 +96,14 @@ def fit_per_hour(
             f"(e.g. {fallbacks[0]}: {fits[dim_names.index(fallbacks[0])].fallback})"
         )
     declared = declared_mask(envelope, d)
-    lo, hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope, cfg.declared_margin)
+    passed = declared_conflicts(obs, envelope, cfg.declared_margin)
+    conflicts = conflict_report(obs, envelope, passed, list(dim_names)) if passed.any() else []
+    conflict = passed if cfg.declared_conflict == "observe" else np.zeros(d, bool)
+    lo, hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope, cfg.declared_margin,
+                          conflict)  # fmt: skip
+    declared &= ~conflict  # the data set these bounds too: observed ranges from here on
+    if conflicts:
+        notes.append(conflict_note(conflicts, cfg))
     # channels without a declared envelope: an observed range only where it is supported
     observed = ~declared if cfg.use_range else np.zeros(d, bool)
     support = None
@@ -180,6 +190,7 @@ def fit_per_hour(
         "cusum_tail": cusum_fit,
         "range_declared": int(declared.sum()),
         "range_declared_mask": declared.astype(int).tolist(),
+        "range_conflicts": conflicts,
         # what the range gate's share of the budget rests on (docs/core.md, "range gate")
         "range_observed": [n for n, o in zip(dim_names, observed) if o],
         "range_observed_off": [n for n, o in zip(dim_names, off) if o],

@@ -76,8 +76,11 @@ def summary_lines(calib: Calibration) -> list[str]:
             on, off = len(fit["range_observed"]), len(fit["range_observed_off"])
             lines.append(f"range gate: {fit['range_declared']} channel(s) on a declared "
                          f"envelope, {on} on the observed range "
-                         f"({fit['range_observed_per_hour']:g}/h of the budget), {off} without a "
-                         "range limit")  # fmt: skip
+                         f"({fit['range_observed_per_hour']:g}/h of the budget"
+                         + (f"; {len(fit['range_conflicts'])} of them declared, but passed by the "
+                            "calibration data" if fit.get("range_conflicts") and
+                            cfg.declared_conflict == "observe" else "")
+                         + f"), {off} without a range limit")  # fmt: skip
     elif math.isfinite(calib.risk_scale) and calib.risk_scale != 1.0:
         lines.append(f"risk scale {calib.risk_scale:.3f}")
     if rep.far is not None:
