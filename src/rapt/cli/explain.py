@@ -83,10 +83,13 @@ def diagnose_run(
     taxonomy: Path = typer.Option(None, help="JSON list of causes replacing the default 21."),
     classifier: str = typer.Option("default", help="default (the shipped learned model when "
                                    "installed), a model directory, or none (rubric only)."),
+    combine: bool = typer.Option(True, help="Let a confident physical check (frozen, replayed, "
+                                 "IMU, lag) decide the first place over the classifier."),
 ) -> None:
     """Ranked root causes and an HTML report for one detected episode."""
     from rapt.diagnose import diagnose as run_diagnosis
     from rapt.diagnose import load_taxonomy, make_provider
+    from rapt.diagnose.combine import DEFAULT_COMBINE
     from rapt.diagnose.report import write_report
     from rapt.explain import load_evidence
 
@@ -104,13 +107,16 @@ def diagnose_run(
     prov = make_provider(provider, model, base_url, api_key_env, timeout, out_dir=out,
                          taxonomy=tax)
     result = run_diagnosis(ev, prov, tax, images,
-                           model=None if classifier == "none" else classifier)
+                           model=None if classifier == "none" else classifier,
+                           combine=DEFAULT_COMBINE if combine else None)
     (out / "diagnosis.json").write_text(json.dumps(result, indent=2))
     report = write_report(ev, result, out, out / "report.html")
     for k, r in enumerate(result["ranking"]):
         p = f" p={r['probability']:.2f}" if "probability" in r else ""
         console.print(f"{k + 1}. [{r['id']}] {r['name']}{p}")
     console.print(f"classifier: {result['classifier']}; confidence: {result['confidence']}")
+    if "combination" in result:
+        console.print(f"first place: {result['combination']['reason']}")
     for n in result["notes"]:
         console.print(f"note: {n}")
     console.print(f"wrote {report}")
@@ -182,16 +188,24 @@ def diagnose_evaluate(
                                "only)."),
     variants: str = typer.Option("all", help="all, held_out or standard."),
     table: bool = typer.Option(True, help="Markdown tables (else JSON)."),
+    margin: float = typer.Option(None, help="Combined ranking: the rubric's lead a physical "
+                                 "check needs to decide (default: CombineConfig's)."),
+    min_check: float = typer.Option(None, help="Combined ranking: the weight the direct "
+                                    "physical checks must give that cause (default: "
+                                    "CombineConfig's)."),
 ) -> None:
-    """Top-1 / top-3, per-class table and confusion on a library split."""
-    from rapt.diagnose.evaluate import evaluate_split, markdown
+    """Top-1 / top-3, per-class table and confusion on a library split: the model, the rubric
+    and (splits with stored evidence) the two combined."""
+    from dataclasses import replace
 
-    res = evaluate_split(library, split, model, variants)
+    from rapt.diagnose.combine import DEFAULT_COMBINE
+    from rapt.diagnose.evaluate import evaluate_split, split_markdown
+
+    given = {k: v for k, v in (("margin", margin), ("min_check", min_check)) if v is not None}
+    res = evaluate_split(library, split, model, variants, replace(DEFAULT_COMBINE, **given))
     if not table:
         console.print_json(json.dumps(res))
         return
-    for who in ("model", "rubric"):
-        if who in res:
-            typer.echo(f"### {who}: {split} ({variants})\n\n{markdown(res[who])}\n")
+    typer.echo(split_markdown(res))
 
 

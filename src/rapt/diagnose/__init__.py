@@ -6,6 +6,8 @@ Who ranks, in order of preference:
   answer in :func:`rapt.diagnose.constrained.answer_schema`; a failure falls back below;
 * the learned classifier (:mod:`rapt.diagnose.classifier`): the shipped model
   (:data:`DEFAULT_MODEL`) when present and scikit-learn + skops are installed, or ``model=PATH``;
+  combined by default with the rubric's direct physical checks (:mod:`rapt.diagnose.combine`): a
+  confident frozen / replayed / IMU / lag check puts its cause first, the classifier ranks the rest;
 * the offline rubric (:func:`offline_rank`), hand-written physics-of-failure rules: the
   explainable fallback, and a feature of the classifier.
 
@@ -20,6 +22,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from rapt.diagnose.combine import DEFAULT_COMBINE, CombineConfig, combined_rank
 from rapt.diagnose.offline import offline_rank
 from rapt.diagnose.providers import (
     PROVIDERS,
@@ -31,9 +34,10 @@ from rapt.diagnose.providers import (
 )
 from rapt.diagnose.taxonomy import DEFAULT_TAXONOMY, SIM_FAULT_TO_CAUSE, Cause, load_taxonomy
 
-__all__ = ["DEFAULT_MODEL", "DEFAULT_TAXONOMY", "PROVIDERS", "SIM_FAULT_TO_CAUSE", "Cause",
-           "Provider", "ProviderError", "build_prompt", "classifier_rank", "diagnose",
-           "diagnose_async", "load_taxonomy", "make_provider", "offline_rank", "parse_ranking"]
+__all__ = ["DEFAULT_COMBINE", "DEFAULT_MODEL", "DEFAULT_TAXONOMY", "PROVIDERS",
+           "SIM_FAULT_TO_CAUSE", "Cause", "CombineConfig", "Provider", "ProviderError",
+           "build_prompt", "classifier_rank", "combined_rank", "diagnose", "diagnose_async",
+           "load_taxonomy", "make_provider", "offline_rank", "parse_ranking"]
 
 DEFAULT_MODEL = Path(__file__).parent / "models" / "g1-v1"
 """The shipped diagnosis model (trained on the G1 fault library, see docs/explain.md)."""
@@ -104,15 +108,24 @@ def _confidence(evidence: dict[str, Any]) -> list[str]:
 
 def diagnose(evidence: dict[str, Any], provider: Provider | None = None,
              taxonomy: list[Cause] | None = None, images: list | None = None,
-             model: str | Path | None = "default") -> dict[str, Any]:
+             model: str | Path | None = "default",
+             combine: CombineConfig | None = DEFAULT_COMBINE) -> dict[str, Any]:
     """Ranked top-3 causes (see the module docstring for who ranks). ``model``: ``"default"``
-    (the shipped classifier when usable), a model directory, or None for the rubric only."""
+    (the shipped classifier when usable), a model directory, or None for the rubric only.
+    ``combine``: how a confident physical check overrides the classifier's first place
+    (:class:`CombineConfig`; None: the classifier's ranking alone). With a classifier the result
+    holds ``combination``: who decided the first place and why."""
     taxonomy = taxonomy or DEFAULT_TAXONOMY
     result: dict[str, Any] = {"provider": "offline", "ranking": [], "notes": []}
     clf, note = _load_model(model)
     if note:
         result["notes"].append(note)
-    base = classifier_rank(evidence, clf, taxonomy) if clf is not None else []
+    base: list[dict[str, Any]] = []
+    if clf is not None and combine is not None:
+        base, decision = combined_rank(evidence, clf, taxonomy, cfg=combine)
+        result["combination"] = decision.as_dict()
+    elif clf is not None:
+        base = classifier_rank(evidence, clf, taxonomy)
     result["classifier"] = "learned" if base else "rubric"
     if not base:
         base = offline_rank(evidence, taxonomy)
@@ -143,6 +156,7 @@ def diagnose(evidence: dict[str, Any], provider: Provider | None = None,
 
 def diagnose_async(evidence: dict[str, Any], provider: Provider | None = None,
                    taxonomy: list[Cause] | None = None, images: list | None = None,
-                   model: str | Path | None = "default") -> Future:
+                   model: str | Path | None = "default",
+                   combine: CombineConfig | None = DEFAULT_COMBINE) -> Future:
     """:func:`diagnose` on a background thread, so a control loop never waits on a model."""
-    return _pool().submit(diagnose, evidence, provider, taxonomy, images, model)
+    return _pool().submit(diagnose, evidence, provider, taxonomy, images, model, combine)

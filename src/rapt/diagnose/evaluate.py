@@ -4,7 +4,10 @@ Two ways in:
 
 * ``python -m rapt.diagnose.evaluate --library LIB --split test [--model MODEL] [--table]``
   (or ``rapt diagnose evaluate``): scores a fault-library split (``rapt diagnose library``)
-  with the learned model and, from the same features, the offline rubric;
+  with the learned model, from the same features the offline rubric, and, where the split
+  stored its evidence, the two combined (:mod:`rapt.diagnose.combine`; ``--margin``,
+  ``--min-check`` override its thresholds, ``--sweep`` scores a grid of them, for choosing
+  them on a validation split);
 * ``python -m rapt.diagnose.evaluate CHECKPOINT EPISODES [--table]``: the offline rubric on an
   episode file, building each evidence package (the rubric's original benchmark).
 
@@ -66,49 +69,158 @@ def rubric_rankings(X: np.ndarray, names: list[str]) -> list[list[str]]:
     return out
 
 
-def model_rankings(model, X: np.ndarray, names: list[str]) -> list[list[str]]:
-    """The learned model's top-3 per row (features aligned to the model by name)."""
+def model_rankings(model, X: np.ndarray, names: list[str], top: int = 3) -> list[list[str]]:
+    """The learned model's ``top`` causes per row (features aligned to the model by name)."""
     from rapt.diagnose.library import Split, align
 
     Xa = align(Split(X, names, [""] * len(X), [{}] * len(X)), model.feature_names)
     p = model.predict_proba(Xa)
-    return [[model.classes[c] for c in np.argsort(-r)[:3]] for r in p]
+    return [[model.classes[c] for c in np.argsort(-r)[:top]] for r in p]
 
 
-def select_splits(library, spec: str):
-    """The splits named by ``spec`` (comma-separated names, globs allowed: ``train-*``), as one."""
+def split_names(library, spec: str) -> list[str]:
+    """The split names ``spec`` selects (comma-separated names, globs allowed: ``train-*``)."""
     import fnmatch
     from pathlib import Path
 
-    from rapt.diagnose.library import concat, load_split
     from rapt.errors import DataError
 
     known = sorted(p.name.split(".")[0] for p in Path(library).glob("*.features.npz"))
     names = [n for pat in spec.split(",") for n in known if fnmatch.fnmatchcase(n, pat.strip())]
     if not names:
         raise DataError(f"{library}: no split matches {spec!r}; known: {', '.join(known) or 'none'}")
-    return concat([load_split(library, n) for n in dict.fromkeys(names)])
+    return list(dict.fromkeys(names))
 
 
-def evaluate_split(library, split: str, model_dir=None, variants: str = "all") -> dict[str, Any]:
-    """Scores of the learned model (when given) and of the rubric on library split(s) ``split``
-    (see :func:`select_splits`); ``variants``: all, held_out or standard."""
+def select_splits(library, spec: str):
+    """The splits named by ``spec`` (see :func:`split_names`), as one."""
+    from rapt.diagnose.library import concat, load_split
+
+    return concat([load_split(library, n) for n in split_names(library, spec)])
+
+
+def select_evidence(library, spec: str) -> list[dict[str, Any]] | None:
+    """The stored evidence of the splits ``spec`` selects, in :func:`select_splits`' row order;
+    None when one of them stored none."""
+    from rapt.diagnose.library import load_evidence
+
+    out: list[dict[str, Any]] = []
+    for n in split_names(library, spec):
+        ev = load_evidence(library, n)
+        if ev is None:
+            return None
+        out += ev
+    return out
+
+
+def combination_inputs(model, s, evidences: list[dict[str, Any]]) -> list[tuple]:
+    """Per row: (the classifier's full ranking, the rubric's scores, the direct checks' scores),
+    the inputs of :func:`rapt.diagnose.combine.combine`, from the split and its evidence."""
+    from rapt.diagnose.features import READS
+    from rapt.diagnose.offline import direct_check_scores, offline_scores
+
+    clf = model_rankings(model, s.X, s.feature_names, top=len(model.classes))
+    out = []
+    for keys, ev in zip(clf, evidences, strict=True):
+        e = {k: ev[k] for k in READS if k in ev}
+        e.setdefault("checks", {})
+        e.setdefault("signatures", [])
+        out.append((keys, offline_scores(e), direct_check_scores(e)))
+    return out
+
+
+def combined_rankings(inputs: list[tuple], cfg=None) -> tuple[list[list[str]], list]:
+    """The combined top-3 per row and the decisions, from :func:`combination_inputs`."""
+    from rapt.diagnose.combine import combine
+    from rapt.diagnose.taxonomy import DEFAULT_TAXONOMY
+
+    order = [c.key for c in DEFAULT_TAXONOMY]
+    ds = [combine(k, r, d, cfg, order=order) for k, r, d in inputs]
+    return [d.keys[:3] for d in ds], ds
+
+
+def combination_summary(decisions: list, truth: list[str]) -> dict[str, Any]:
+    """How often the physical check changed the first place, and how often that was right or
+    overruled a right classifier."""
+    changed = [(d, t) for d, t in zip(decisions, truth, strict=True) if d.changed]
+    return {
+        "decided_by_check": sum(d.decided_by == "physical check" for d in decisions),
+        "changed_top1": len(changed),
+        "changed_and_right": sum(d.keys[0] == t for d, t in changed),
+        "changed_overruling_right": sum(d.classifier_top == t for d, t in changed),
+        "changed_by_cause": dict(collections.Counter(d.keys[0] for d, _ in changed)),
+    }
+
+
+def evaluate_split(library, split: str, model_dir=None, variants: str = "all",
+                   combine_cfg=None) -> dict[str, Any]:  # fmt: skip
+    """Scores of the learned model (when given), of the rubric and, where the splits stored
+    their evidence, of the two combined (``combine_cfg``: a
+    :class:`rapt.diagnose.combine.CombineConfig`, default its defaults) on library split(s)
+    ``split`` (see :func:`select_splits`); ``variants``: all, held_out or standard."""
+    s, evidences = _select(library, split, variants)
+    out: dict[str, Any] = {"split": split, "variants": variants,
+                           "rubric": scores(rubric_rankings(s.X, s.feature_names), s.labels)}  # fmt: skip
+    if model_dir is not None:
+        from dataclasses import asdict
+
+        from rapt.diagnose.classifier import DiagnosisModel
+        from rapt.diagnose.combine import DEFAULT_COMBINE
+
+        model = DiagnosisModel.load(model_dir)
+        out["model"] = scores(model_rankings(model, s.X, s.feature_names), s.labels)
+        if evidences is not None:
+            cfg = combine_cfg or DEFAULT_COMBINE
+            ranked, ds = combined_rankings(combination_inputs(model, s, evidences), cfg)
+            out["combined"] = scores(ranked, s.labels)
+            out["combination"] = {"config": asdict(cfg), **combination_summary(ds, s.labels)}
+    return out
+
+
+def _select(library, split: str, variants: str):
+    """The split(s) and their evidence (or None), restricted to ``variants``."""
     if variants not in ("all", "held_out", "standard"):
         from rapt.errors import ConfigError
 
         raise ConfigError(f"variants={variants!r}; choose all, held_out or standard")
-    s = select_splits(library, split)
+    s, evidences = select_splits(library, split), select_evidence(library, split)
+    if evidences is not None and len(evidences) != len(s):
+        evidences = None  # a split rebuilt without its evidence
     if variants != "all":
         held = np.array([is_held_out_variant(r.get("fault_params")) for r in s.rows], bool)
-        s = s.subset(held if variants == "held_out" else ~held)
-    out: dict[str, Any] = {"split": split, "variants": variants,
-                           "rubric": scores(rubric_rankings(s.X, s.feature_names), s.labels)}  # fmt: skip
-    if model_dir is not None:
-        from rapt.diagnose.classifier import DiagnosisModel
+        keep = held if variants == "held_out" else ~held
+        s = s.subset(keep)
+        evidences = None if evidences is None else [e for e, k in zip(evidences, keep) if k]
+    return s, evidences
 
-        model = DiagnosisModel.load(model_dir)
-        out["model"] = scores(model_rankings(model, s.X, s.feature_names), s.labels)
-    return out
+
+def margin_sweep(library, split: str, model_dir, margins: list[float], min_checks: list[float],
+                 variants: str = "all") -> list[dict[str, Any]]:  # fmt: skip
+    """Top-1 / top-3 of the combination for every (margin, min_check), and the classifier's and
+    the rubric's for reference: the table the defaults are chosen from on a validation split."""
+    from rapt.diagnose.classifier import DiagnosisModel
+    from rapt.diagnose.combine import CombineConfig
+    from rapt.errors import DataError
+
+    s, evidences = _select(library, split, variants)
+    if evidences is None:
+        raise DataError(f"{library}: split(s) {split!r} stored no evidence; rebuild with "
+                        "'rapt diagnose library'")  # fmt: skip
+    model = DiagnosisModel.load(model_dir)
+    inputs = combination_inputs(model, s, evidences)
+    rows = [{"who": "classifier", **_short(scores(model_rankings(model, s.X, s.feature_names),
+                                                  s.labels))},
+            {"who": "rubric", **_short(scores(rubric_rankings(s.X, s.feature_names), s.labels))}]  # fmt: skip
+    for mc in min_checks:
+        for m in margins:
+            ranked, ds = combined_rankings(inputs, CombineConfig(margin=m, min_check=mc))
+            rows.append({"who": "combined", "margin": m, "min_check": mc,
+                         **_short(scores(ranked, s.labels)), **combination_summary(ds, s.labels)})  # fmt: skip
+    return rows
+
+
+def _short(res: dict[str, Any]) -> dict[str, Any]:
+    return {"n": res["n"], "top1": res["top1"], "top3": res["top3"]}
 
 
 def offline_accuracy(ckpt, episodes) -> dict[str, Any]:
@@ -152,6 +264,34 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def split_markdown(res: dict[str, Any]) -> str:
+    """The Markdown of :func:`evaluate_split`: one section per ranking, then the combination's
+    decisions."""
+    parts = []
+    for who in ("model", "rubric", "combined"):
+        if who in res:
+            parts.append(f"### {who}: {res['split']} ({res['variants']})\n\n{markdown(res[who])}\n")
+    if "combination" in res:
+        c = res["combination"]
+        parts.append(f"combination {c['config']['margin']:g} / {c['config']['min_check']:g} "
+                     f"(margin / check weight): the physical check decided {c['decided_by_check']}, "
+                     f"changed the first place {c['changed_top1']} times ({c['changed_and_right']} "
+                     f"right, {c['changed_overruling_right']} overruling a right classifier; "
+                     f"{c['changed_by_cause']})\n")  # fmt: skip
+    return "\n".join(parts)
+
+
+def sweep_markdown(rows: list[dict[str, Any]]) -> str:
+    """The rows of :func:`margin_sweep` as a Markdown table."""
+    lines = ["| who | margin | check weight | top-1 | top-3 | changed | right | overruled right |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        lines.append(f"| {r['who']} | {r.get('margin', '')} | {r.get('min_check', '')} | "
+                     f"{r['top1']:.1%} | {r['top3']:.1%} | {r.get('changed_top1', '')} | "
+                     f"{r.get('changed_and_right', '')} | {r.get('changed_overruling_right', '')} |")  # fmt: skip
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> None:
     import argparse
 
@@ -163,15 +303,29 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--model", help="diagnosis model directory (rapt diagnose train)")
     ap.add_argument("--variants", choices=("all", "held_out", "standard"), default="all")
     ap.add_argument("--table", action="store_true", help="Markdown instead of JSON")
+    ap.add_argument("--margin", type=float, help="combination: the rubric's lead to decide")
+    ap.add_argument("--min-check", type=float, help="combination: the direct checks' weight")
+    ap.add_argument("--sweep", action="store_true",
+                    help="score the combination over a grid of margins and check weights")
     a = ap.parse_args(argv)
+    if a.library and a.sweep:
+        if not a.model:
+            ap.error("--sweep needs --model")
+        rows = margin_sweep(a.library, a.split, a.model, [0, 0.5, 1, 1.5, 2, 3, 4, 5, 6, 8],
+                            [3.0, 4.0, 5.0, 6.0], a.variants)  # fmt: skip
+        print(json.dumps(rows, indent=1) if not a.table else sweep_markdown(rows))
+        return
     if a.library:
-        res = evaluate_split(a.library, a.split, a.model, a.variants)
-        if a.table:
-            for who in ("model", "rubric"):
-                if who in res:
-                    print(f"### {who}: {a.split} ({a.variants})\n\n{markdown(res[who])}\n")
-        else:
-            print(json.dumps(res, indent=1))
+        cfg = None
+        if a.margin is not None or a.min_check is not None:
+            from dataclasses import replace
+
+            from rapt.diagnose.combine import DEFAULT_COMBINE
+
+            cfg = replace(DEFAULT_COMBINE, **{k: v for k, v in (("margin", a.margin),
+                          ("min_check", a.min_check)) if v is not None})  # fmt: skip
+        res = evaluate_split(a.library, a.split, a.model, a.variants, cfg)
+        print(split_markdown(res) if a.table else json.dumps(res, indent=1))
         return
     if len(a.paths) != 2:
         ap.error("give --library LIB, or CHECKPOINT EPISODES")

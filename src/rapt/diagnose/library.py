@@ -155,6 +155,15 @@ def refeaturize(library: str | os.PathLike, split: str) -> Split:
     return new
 
 
+def load_evidence(library: str | os.PathLike, split: str) -> list[dict[str, Any]] | None:
+    """The stored evidence packages of a split, in row order (None when the split has none)."""
+    p = Path(library) / f"{split}.evidence.jsonl.gz"
+    if not p.exists():
+        return None
+    with gzip.open(p, "rt") as fh:
+        return [json.loads(line) for line in fh if line.strip()]
+
+
 def _jsonable(x: Any) -> Any:
     """The evidence with numpy scalars as Python numbers (non-finite as None)."""
     if isinstance(x, dict):

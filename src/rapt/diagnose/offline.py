@@ -487,8 +487,8 @@ SALIENCY_WEIGHT = 0.5
 was surprised, the checks say which physical relation broke, so they lead where they apply."""
 
 
-def offline_scores(evidence: dict[str, Any]) -> dict[str, tuple[float, list[str]]]:
-    """Score per taxonomy key with the reasons, from one evidence package."""
+def _scorer() -> tuple[dict[str, float], dict[str, list[str]], Add]:
+    """Zeroed scores and reasons per default key, and the ``add`` that fills them."""
     s: dict[str, float] = {c.key: 0.0 for c in DEFAULT_TAXONOMY}
     why: dict[str, list[str]] = {k: [] for k in s}
 
@@ -496,6 +496,32 @@ def offline_scores(evidence: dict[str, Any]) -> dict[str, tuple[float, list[str]
         if w > 0:
             s[key] += w
             why[key].append(f"{reason} (+{w:.2f})")
+
+    return s, why, add
+
+
+def direct_check_scores(evidence: dict[str, Any]) -> dict[str, tuple[float, list[str]]]:
+    """The part of :func:`offline_scores` that comes from direct physical checks alone, per key:
+    readings that repeat exactly or replay an earlier vector (``frozen``, ``replayed``), the gyro
+    against the turning gravity direction (IMU frame jump, gyro gain, gyro offset: ``imu``) and the
+    change of the joints' lag behind their targets (``tracking.lag_change``). These read one
+    physical relation each and no saliency, so a firing one is evidence a learned model cannot
+    outweigh by pattern (:mod:`rapt.diagnose.combine`). Same weights and reasons as in the rubric."""
+    s, why, add = _scorer()
+    ck = evidence.get("checks") or {}
+    if ck:
+        _stream_rules(ck, add)
+        pv = ck.get("position_velocity")
+        if ck.get("imu"):
+            _imu_rules(ck["imu"], pv["noise_ratio"] if pv else 1.0, add)
+        if ck.get("tracking"):
+            _lag_rules(ck["tracking"].get("lag_change"), add)
+    return {k: (s[k], why[k]) for k in s}
+
+
+def offline_scores(evidence: dict[str, Any]) -> dict[str, tuple[float, list[str]]]:
+    """Score per taxonomy key with the reasons, from one evidence package."""
+    s, why, add = _scorer()
 
     def add_saliency(key: str, w: float, reason: str) -> None:
         add(key, SALIENCY_WEIGHT * w, reason)
