@@ -13,8 +13,10 @@ the response by cause). ``substitute_estimate`` and ``auto_estimate`` are ``subs
 ``auto`` with the IMU channels taken from the kinematic orientation estimate
 (:mod:`rapt.monitor.orientation`, substitution by source) instead of the prediction; their rows
 keep the estimate's gravity-direction error against the ground truth on the steps the IMU was
-substituted. Faulted walk ``i`` of category ``k`` has the seed
-``episode_seed(--seed, k * 1000 + i)``, nominal walk ``i`` ``episode_seed(--nominal-seed, i)``.
+substituted. ``compensate``, ``compensate_first_order`` and ``stand_compensate``
+(:data:`LATENCY_RESPONSES`) bring late readings to the present for the policy
+(:mod:`rapt.monitor.latency`). Faulted walk ``i`` of category ``k`` (its place in :data:`SENSOR_FAULTS`, else in
+``--faults``) has the seed ``episode_seed(--seed, k * 1000 + i)``, nominal walk ``i`` ``episode_seed(--nominal-seed, i)``.
 Per walk the JSON keeps the fall step, the first alarm, the first substitution, the escalation,
 the substituted channels and the fault parameters, so a category that is not helped can be read
 from its traces. Tracking error: the heading-frame horizontal velocity minus the command (m/s),
@@ -34,6 +36,20 @@ import numpy as np
 SENSOR_FAULTS = ("frozen_sensor", "imu_frame", "sensor_bias", "obs_swap", "obs_latency")
 """The sensor categories the issue targets (``--faults all``: every category)."""
 _SIM = {}
+LATENCY_RESPONSES = {
+    "compensate": {"response": "compensate", "latency": "model"},
+    "compensate_first_order": {"response": "compensate", "latency": "first_order"},
+    "stand_compensate": {"response": "stand", "latency": "model"},
+}
+"""Responses with latency compensation (:mod:`rapt.monitor.latency`): the policy gets the late
+reading brought to the present by the monitor's model (Smith predictor) or to first order, with
+no other response, or with ``stand``."""
+
+
+def _category(fault: str, k: int) -> int:
+    """The seed index of a category: its place in :data:`SENSOR_FAULTS` (so a run of some of
+    them has the seeds of the full run), else its place in ``--faults``."""
+    return SENSOR_FAULTS.index(fault) if fault in SENSOR_FAULTS else k
 
 
 def _heading_error(rec) -> np.ndarray:
@@ -63,6 +79,8 @@ def _worker(ckpt: str, responses: tuple[str, ...]):
         if r == "substitute_joints":  # the IMU left alone: only joint encoders are substituted
             kw = {"response": "substitute",
                   "substitution": SubstitutionConfig(roles=("joint_pos", "joint_vel"))}
+        if r in LATENCY_RESPONSES:  # observation latency brought back to the present
+            kw = dict(LATENCY_RESPONSES[r])
         guards[r] = g = MonitorInTheLoop(Monitor.from_checkpoint(ckpt), sim, **kw)
         if g.sub is not None and g.sub.estimate is not None:
             _log_estimate(g, sim)
@@ -112,6 +130,9 @@ def run_walk(job: tuple) -> dict:
             out["alarm_step"] = guard.alarm_step
             out["mode"] = guard.mode
             out["escalation_step"] = guard.escalation_step
+            if guard.latency is not None:
+                out["latency_step"] = guard.latency_step
+                out["latency_lag"] = guard.latency.lag
             if guard.cause is not None:
                 out["cause"] = guard.cause[0]
                 out["cause_evidence"] = guard.cause[1]
@@ -224,8 +245,8 @@ def main() -> None:
         if i < a.nominal:
             jobs.append((ckpt, responses, "none", episode_seed(a.nominal_seed, i), a.seconds))
         if i < a.per_fault:
-            jobs += [(ckpt, responses, f, episode_seed(a.seed, k * 1000 + i), a.seconds)
-                     for k, f in enumerate(faults)]  # fmt: skip
+            jobs += [(ckpt, responses, f, episode_seed(a.seed, _category(f, k) * 1000 + i),
+                      a.seconds) for k, f in enumerate(faults)]  # fmt: skip
     rows_path = out / "walks.jsonl"  # one line per finished seed: an interrupted run resumes
     done = {}
     if rows_path.exists():

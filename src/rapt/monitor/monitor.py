@@ -262,6 +262,12 @@ class Monitor:
         """Clear a latched alarm (with ``latch=True`` calibration) without resetting the state."""
         self._batch.clear()
 
+    @property
+    def scorer(self) -> Scorer:
+        """The scoring backend (normalisation and network); its :meth:`~Scorer.init_state` gives
+        a recurrent state of its own, apart from the monitor's."""
+        return self._batch.scorer
+
     def predict_next(self, out: np.ndarray | None = None) -> np.ndarray | None:
         """The model's predicted mean of the next observation, (D,) float32 physical units.
 

@@ -25,6 +25,14 @@ Responses:
   ``damping_gain`` times. Mid-stride this often fells a walking G1 (the default pose is not a
   balance controller); it suits a robot that is standing or supported.
 * ``stop``: end the episode at the alarm (an emergency stop; the record ends there).
+* ``compensate``: no response to an alarm but latency compensation (below).
+
+Observation latency (``latency="model"`` or ``"first_order"``, velocity task, with any
+response): a :class:`~rapt.monitor.latency.LatencyCompensator` watches every raw reading; once a
+replay shows the readings are late, the policy gets the reading brought back to the present
+(``model``: the monitor's forward model rolled over the lag with the actions applied since, a
+Smith predictor; ``first_order``: positions carried on by their velocities, gravity turned by
+the gyro) instead of substituted channels. The monitor keeps scoring the raw reading.
 """
 
 from __future__ import annotations
@@ -37,12 +45,14 @@ from rapt.channels import ChannelSchema
 from rapt.errors import ConfigError
 from rapt.integrations.accommodation import evidence_at_detection
 from rapt.monitor import Monitor
+from rapt.monitor.latency import LatencyCompensator, ModelPredictor
 from rapt.monitor.substitute import ChannelSubstitution, ResponsePolicy, SubstitutionConfig
 from rapt.sim.rollout import HookResponse, Simulator, StepInfo
 from rapt.sim.scene import CONTROL_DT, DEFAULT_POSE, JOINTS
 from rapt.sim.sensors import action_names
 
-RESPONSES = ("substitute", "auto", "stand", "hold", "stop")
+RESPONSES = ("substitute", "auto", "stand", "hold", "stop", "compensate")
+LATENCY = ("model", "first_order")
 DECIDE_S = 0.5
 """``auto``: the cause is decided this long after the alarm (the checks need 0.3 s + 10 steps)."""
 
@@ -69,6 +79,8 @@ class MonitorInTheLoop:
         estimate: the source of the IMU channels when they are substituted: ``True`` for the
             G1's kinematic orientation (:func:`orientation_estimate`), a
             :class:`~rapt.monitor.substitute.ChannelEstimate`, or ``False`` (the prediction).
+        latency: compensate observation latency (module docstring): ``model``, ``first_order``
+            or None (off).
     """
 
     def __init__(self, monitor: Monitor, sim: Simulator,
@@ -77,22 +89,39 @@ class MonitorInTheLoop:
                  substitution: SubstitutionConfig | None = None,
                  policy: ResponsePolicy | None = None,
                  fallback: Literal["stand", "hold", "stop"] = "stand",
-                 name_within_s: float = 0.5, estimate=False) -> None:  # fmt: skip
+                 name_within_s: float = 0.5, estimate=False,
+                 latency: Literal["model", "first_order"] | None = None) -> None:  # fmt: skip
         if response not in RESPONSES:
             raise ConfigError(f"response={response!r}; choose one of {RESPONSES}")
+        if latency is not None and latency not in LATENCY:
+            raise ConfigError(f"latency={latency!r}; choose model, first_order or None (off)")
+        if (latency is not None or response == "compensate") and sim.task != "velocity":
+            raise ConfigError(f"latency compensation needs the velocity task (its policy input "
+                              f"is rebuilt from the corrected reading); got {sim.task!r}")  # fmt: skip
         if fallback not in ("stand", "hold", "stop"):
             raise ConfigError(f"fallback={fallback!r}; choose one of stand, hold, stop")
         self.monitor, self.sim, self.response, self.damping_gain = monitor, sim, response, damping_gain
         self.fallback, self.policy = fallback, policy or ResponsePolicy()
         self.sub: ChannelSubstitution | None = None
+        if schema is None and (latency is not None or response in ("substitute", "auto",
+                                                                   "compensate")):
+            from rapt.sim.sensors import channel_schema
+
+            schema = channel_schema(sim.task, sim.g1)
+        self.schema = schema
+        self.latency: LatencyCompensator | None = None
+        """Finds observation latency from replayed readings (``auto``, ``compensate`` or a
+        ``latency`` source given) and, with a source, brings the readings to the present."""
+        if latency is None and response == "compensate":
+            latency = "model"
+        self._compensate = latency is not None
+        if latency is not None or response == "auto":
+            pred = ModelPredictor(monitor.scorer) if latency == "model" else None
+            self.latency = LatencyCompensator(schema, CONTROL_DT, predictor=pred)
         if response in ("substitute", "auto"):
             if sim.task != "velocity":
                 raise ConfigError(f"response={response!r} needs the velocity task (its policy input "
                                   f"is rebuilt from the corrected reading); got {sim.task!r}")  # fmt: skip
-            if schema is None:
-                from rapt.sim.sensors import channel_schema
-
-                schema = channel_schema(sim.task, sim.g1)
             if estimate is True:
                 estimate = orientation_estimate(sim, schema)
             self.sub = ChannelSubstitution.from_monitor(monitor, schema, substitution, CONTROL_DT,
@@ -121,13 +150,32 @@ class MonitorInTheLoop:
         self._steps: list[bool] = []
         if self.sub is not None:
             self.sub.reset()
+        if self.latency is not None:
+            self.latency.reset()
+        self.latency_step: int | None = None
+        """The step at which the readings were found late (None: never)."""
 
     def __call__(self, info: StepInfo) -> HookResponse | None:
         if info.t == 0:
             self.monitor.reset()
             self._reset()
         obs, action, changed = info.obs, info.action, False
-        if self._sub_on:
+        late = False
+        if self.latency is not None:
+            present = self.latency.update(info.obs)
+            late = self.latency.lag > 0 and not self.latency.too_late
+            if late and self.latency_step is None:
+                self.latency_step = info.t
+                if self.response == "auto":  # a replay is latency evidence on its own
+                    self.cause = ("latency", [f"readings replayed {self.latency.lag} step(s) "
+                                              "late"])  # fmt: skip
+                    self._decide_at = None
+                    self._sub_on = False
+                    self.mode = self._start(self.policy.response("latency"))
+            if late and self._compensate:  # every channel late: the present from the predictor
+                action = self.sim.policy.act(self._policy_input(info.policy_obs, present)[None])
+                changed = True
+        if self._sub_on and not late:
             mean = self.monitor.predict_next(self._mu)
             std = self.monitor.prediction_std(self._sd)
             obs = self.sub.begin(info.obs, mean, std)
@@ -159,9 +207,15 @@ class MonitorInTheLoop:
             quiet = self.first_substitution is None
             if quiet and self.alarm_step is not None and info.t - self.alarm_step >= self.name_within:
                 self._escalate(info.t)
-        return self._apply(info, action if changed else None)
+        reply = self._apply(info, action if changed else None)
+        if self.latency is not None:
+            applied = reply.action if reply is not None and reply.action is not None else action
+            self.latency.record_action(np.asarray(applied, np.float32))
+        return reply
 
     def _first_response(self, t: int) -> str:
+        if self.response == "compensate":
+            return "compensate"
         if self.response != "auto":
             if self.response == "hold":
                 self.sim.kd = self.sim.kd * self.damping_gain
@@ -211,7 +265,7 @@ class MonitorInTheLoop:
     def _policy_input(self, policy_obs: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """The loco policy's input with its sensor terms taken from the corrected reading."""
         p = np.array(policy_obs, np.float32)
-        s = self.sub.schema
+        s = self.schema
         terms = (("gyro", _LOCO_GYRO), ("gravity", _LOCO_GRAV), ("joint_pos", _LOCO_Q),
                  ("joint_vel", _LOCO_DQ))  # fmt: skip
         for role, sl in terms:
