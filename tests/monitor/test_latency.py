@@ -161,3 +161,35 @@ def test_bad_settings_name_the_fix():
     few = ChannelSchema((ChannelSpec("gyro_x", "gyro", axis="x"), ChannelSpec("c", "command")))
     with pytest.raises(ConfigError, match="at least 4 sensor channels"):
         LatencyCompensator(few, DT)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "fused"])
+def test_the_streaming_monitor_flags_a_replayed_input_with_its_lag(dynamics_ckpt, test_set,
+                                                                   tmp_path, backend):  # fmt: skip
+    """check_latency: the step on which the readings jump back is a data-quality anomaly that
+    names the lag, on both backends; the live stream before it is never flagged for latency."""
+    from rapt.monitor import Monitor
+
+    if backend == "fused":
+        pytest.importorskip("numba")
+    names = dynamics_ckpt.dim_names
+    roles = {n: {"role": "joint_pos" if n.startswith("x") else "joint_vel", "joint": f"j{n[1:]}"}
+             for n in names if n[0] in "xv"}  # fmt: skip
+    schema = ChannelSchema.from_role_map(names, roles, source="test")
+    path = dynamics_ckpt.with_channels(schema).save(tmp_path / "ckpt")
+    mon = Monitor.from_checkpoint(path, check_latency=True, backend=backend)
+    assert mon.backend == backend
+    obs, act = test_set.obs[0], test_set.actions[0]
+    late = obs.copy()
+    late[60:, :8] = obs[57:-3, :8]  # every sensor reading 3 steps late from step 60
+    flagged = {}
+    mon.reset()
+    for t in range(len(late)):
+        v = mon.step(late[t], act[t])
+        if v.data_quality and "late" in v.data_quality:
+            flagged[t] = (v.data_quality, v.is_anomaly)
+    assert list(flagged) == [60] and mon.latency_lag == 3
+    reason, alarm = flagged[60]
+    assert alarm and "3 step(s) late" in reason
+    with pytest.raises(ConfigError, match="channel roles"):
+        Monitor.from_checkpoint(dynamics_ckpt.save(tmp_path / "plain"), check_latency=True)

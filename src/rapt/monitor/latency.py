@@ -127,6 +127,18 @@ class LatencyCompensator:
     def update(self, obs: np.ndarray) -> np.ndarray:
         """The reading brought forward by the current lag (a copy; ``obs`` is not changed)."""
         obs = np.asarray(obs)
+        self.observe(obs)
+        if self.predictor is not None:
+            return self.predictor.present(obs, self.lag, self._sensors)
+        return self.forward(obs, self.lag)
+
+    def observe(self, obs: np.ndarray) -> int:
+        """Look for a replay in the raw reading (D,); returns the steps of lag found at this step
+        (0: none; :attr:`lag` holds the total)."""
+        obs = np.asarray(obs)
+        if obs.shape != self._sensors.shape:
+            return 0  # a reading of the wrong length: the monitor flags it, nothing to compare
+        before = self.lag
         x = obs[self._match].astype(np.float64)
         k = self._replay_lag(x) if np.isfinite(x).all() else 0
         if k == 1:
@@ -142,9 +154,7 @@ class LatencyCompensator:
         if len(self._hist) > self.cfg.max_lag + 1:
             self._hist.pop(0)
         self._t += 1
-        if self.predictor is not None:
-            return self.predictor.present(obs, self.lag, self._sensors)
-        return self.forward(obs, self.lag)
+        return self.lag - before
 
     def record_action(self, action: np.ndarray) -> None:
         """The action applied at this step (after :meth:`update`): the model predictor rolls

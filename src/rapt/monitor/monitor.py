@@ -179,7 +179,8 @@ class Monitor:
     """
 
     def __init__(
-        self, batch: BatchMonitor, check_staleness: bool = False, backend: str = "auto"
+        self, batch: BatchMonitor, check_staleness: bool = False, backend: str = "auto",
+        check_latency: bool = False,
     ) -> None:
         if batch.num_envs != 1:
             raise ValueError("Monitor wraps a single-stream BatchMonitor")
@@ -193,6 +194,9 @@ class Monitor:
             if batch.calibration.staleness is None:
                 raise NotFittedError("calibration has no staleness statistics; run 'rapt calibrate' again")
             self._guard = StalenessGuard.from_dict(batch.calibration.staleness)
+        self._latency = None
+        if check_latency:
+            self._latency = _latency_detector(batch)
         self._fused = None
         self.backend = self._start_backend(backend)
 
@@ -242,21 +246,35 @@ class Monitor:
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | os.PathLike, check_staleness: bool = False, backend: str = "auto"
+        cls, path: str | os.PathLike, check_staleness: bool = False, backend: str = "auto",
+        check_latency: bool = False,
     ) -> Monitor:
         """Load a calibrated checkpoint directory (see :mod:`rapt.checkpoint`) or exported ``.onnx``.
 
         With ``check_staleness`` a channel frozen for longer than in any nominal calibration
         episode, or a timestamp that does not advance, is flagged as a data-quality anomaly.
+        With ``check_latency`` a reading that replays an earlier one on every sensor channel (a
+        stalled state estimate: :mod:`rapt.monitor.latency`) is flagged on the step it arrives,
+        and :attr:`latency_lag` says how late the input is. Only for streams sampled at the
+        control rate: a log resampled from slower topics repeats readings by construction.
         ``backend``: ``auto``, ``fused`` or ``numpy`` (see :class:`Monitor`).
         """
-        return cls(BatchMonitor.from_checkpoint(path, num_envs=1), check_staleness, backend)
+        return cls(BatchMonitor.from_checkpoint(path, num_envs=1), check_staleness, backend,
+                   check_latency)  # fmt: skip
+
+    @property
+    def latency_lag(self) -> int | None:
+        """Control steps the input is late by, from replayed readings (``check_latency``; None
+        when off)."""
+        return None if self._latency is None else self._latency.lag
 
     def reset(self) -> None:
         """Start a new episode: clears the recurrent state and the warm-up counter."""
         self._batch.reset()
         if self._guard is not None:
             self._guard.reset()
+        if self._latency is not None:
+            self._latency.reset()
 
     def clear(self) -> None:
         """Clear a latched alarm (with ``latch=True`` calibration) without resetting the state."""
@@ -324,6 +342,7 @@ class Monitor:
         try:
             v = self._batch.step(obs, None if action is None else action)
             stale = None if self._guard is None else self._guard.step(obs, timestamp)
+            stale = stale or self._late(obs)
         except Exception as exc:  # the control loop must never see an exception
             return self._error_verdict(t, exc)
         if stale is not None and v.reason[0] is None:
@@ -345,6 +364,16 @@ class Monitor:
             prediction=self.predict_next(),
         )
 
+    def _late(self, obs) -> str | None:
+        """The data-quality reason when this reading reveals observation latency, else None."""
+        if self._latency is None:
+            return None
+        added = self._latency.observe(np.asarray(obs, np.float64).reshape(-1))
+        if not added:
+            return None
+        return (f"replayed input: the readings are {self._latency.lag} step(s) late (observation "
+                "latency: every sensor channel equals a reading received earlier)")  # fmt: skip
+
     def _error_verdict(self, t: int, exc: Exception) -> Verdict:
         return Verdict(
             t,
@@ -360,9 +389,10 @@ class Monitor:
         """The verdict of a step scored by :func:`rapt.monitor.fused.fused_step`."""
         _, alarm, warm, t, local, glob, rng, cus, risk, n_fired = fast
         stale = None
-        if self._guard is not None:
+        if self._guard is not None or self._latency is not None:
             try:
-                stale = self._guard.step(obs, timestamp)
+                stale = None if self._guard is None else self._guard.step(obs, timestamp)
+                stale = stale or self._late(obs)
             except Exception as exc:  # the control loop must never see an exception
                 return self._error_verdict(t, exc)
             alarm = alarm or stale is not None
@@ -374,3 +404,16 @@ class Monitor:
         gates = {"local": local, "global": glob, "range": rng, "cusum": cus}
         return Verdict(t, alarm, risk, gates, triggered, f.scores.copy(), warm, stale,
                        self.predict_next())
+
+
+def _latency_detector(batch: BatchMonitor):
+    """The replay detector of ``check_latency``, on the checkpoint's declared channel roles."""
+    from rapt.monitor.latency import LatencyCompensator
+
+    ckpt = getattr(batch.scorer, "ckpt", None)
+    schema = getattr(ckpt, "channels", None)
+    if schema is None:
+        raise ConfigError("check_latency needs the channel roles (joint_pos, joint_vel, gyro, "
+                          "gravity) in the checkpoint: train with --roles or --schema, or attach "
+                          "them with 'rapt calibrate --schema'; an exported .onnx carries none")  # fmt: skip
+    return LatencyCompensator(schema, ckpt.dt)
