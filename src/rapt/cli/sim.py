@@ -9,7 +9,8 @@ import typer
 from rapt.cli._common import Commands
 from rapt.errors import RaptError
 
-FAULTS_HELP = "none | all | NAME[,NAME...]; episode i gets the (i mod n)-th fault."
+FAULTS_HELP = ("none | all | alt | NAME[,NAME...]; episode i gets the (i mod n)-th fault (alt: the "
+               "second implementations, held out of diagnosis training).")
 
 app = Commands(help="G1 simulation: assets, dataset collection, rendering.", no_args_is_help=True)
 

@@ -60,6 +60,14 @@ SIM_FAULT_TO_CAUSE = {
     "action_latency": "action_latency", "obs_latency": "observation_latency",
     "gain": "actuator_gain_loss", "motor_failure": "motor_failure",
     "motor_dynamics": "actuator_dynamics", "init_state": "initialisation_error",
+    # second implementations (rapt.sim.faults.alternative): the cause of their category
+    "push_arm": "external_push", "payload_arm": "payload_mismatch",
+    "friction_sole": "terrain_contact", "gain_torque_limit": "actuator_gain_loss",
+    "motor_locked": "motor_failure", "motor_deadband": "actuator_dynamics",
+    "action_latency_jitter": "action_latency", "obs_latency_joints": "observation_latency",
+    "sensor_noise_spikes": "sensor_noise", "sensor_bias_imu": "sensor_bias",
+    "frozen_sensor_zero": "frozen_sensor", "obs_swap_policy": "swapped_channels",
+    "init_state_arms": "initialisation_error",
     # the synthetic oscillators of rapt.data.synthetic
     "bias": "sensor_bias", "freeze": "frozen_sensor", "scale": "sensor_scaling",
 }
