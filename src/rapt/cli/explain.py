@@ -159,23 +159,29 @@ def diagnose_train(
                               "allowed, e.g. 'train-*')."),
     val: str = typer.Option("val", help="Validation split(s) for the temperature."),
     keep_variants: bool = typer.Option(False, help="Also train on the held-out fault "
-                                       "variants (default: leave them for evaluation)."),
+                                       "variants (default: leave them for evaluation). The "
+                                       "second implementations of the fault categories are "
+                                       "never trained on."),
     max_iter: int = typer.Option(60, help="Boosting rounds."),
 ) -> None:
     """Train the learned diagnosis on a fault library (gradient-boosted trees, skops)."""
     from rapt.diagnose.classifier import TrainConfig, fit
-    from rapt.diagnose.evaluate import is_held_out_variant, select_splits
+    from rapt.diagnose.evaluate import is_held_out_implementation, select_splits, training_split
 
     tr, va = select_splits(library, train), select_splits(library, val)
-    if not keep_variants:
-        tr = tr.subset([not is_held_out_variant(r.get("fault_params")) for r in tr.rows])
+    tr, removed = training_split(tr, keep_variants)
+    va = va.subset([not is_held_out_implementation(r) for r in va.rows])
     from rapt.diagnose.library import align
 
     model = fit(tr.X, tr.labels, tr.feature_names, align(va, tr.feature_names), va.labels,
                 TrainConfig(max_iter=max_iter),
                 info={"library": str(library), "train": train, "val": val,
-                      "n_train": len(tr), "n_val": len(va)})
+                      "n_train": len(tr), "n_val": len(va), "removed": removed,
+                      "train_faults": sorted({str(r.get("fault")) for r in tr.rows})})
     model.save(out)
+    if removed["implementations"]:
+        console.print(f"left out {removed['implementations']} episodes of second fault "
+                      "implementations (evaluation only: --variants implementations)")
     console.print(f"trained on {len(tr)} episodes ({len(model.classes)} causes, "
                   f"{len(model.feature_names)} features), temperature "
                   f"{model.temperature:.2f} -> {out}")
@@ -186,7 +192,9 @@ def diagnose_evaluate(
     split: str = typer.Option("test", help="Split(s) to score, comma-separated, globs allowed."),
     model: Path = typer.Option(None, "--model", "-m", help="Model directory (else the rubric "
                                "only)."),
-    variants: str = typer.Option("all", help="all, held_out or standard."),
+    variants: str = typer.Option("all", help="all, held_out, standard or implementations (the "
+                                 "second implementations of the fault categories, never "
+                                 "trained on)."),
     table: bool = typer.Option(True, help="Markdown tables (else JSON)."),
     margin: float = typer.Option(None, help="Combined ranking: the rubric's lead a physical "
                                  "check needs to decide (default: CombineConfig's)."),

@@ -12,7 +12,11 @@ Two ways in:
   episode file, building each evidence package (the rubric's original benchmark).
 
 ``--variants held_out`` / ``standard`` restricts a split to the held-out fault variants
-(:func:`is_held_out_variant`) or to the others.
+(:func:`is_held_out_variant`) or to the others; ``--variants implementations`` to the second
+implementations of the fault categories (:func:`is_held_out_implementation`, e.g. a swap in the
+policy input instead of the sensor driver), which no training set ever holds
+(:func:`training_split`). The three sets are disjoint: ``standard`` and ``held_out`` hold only
+the standard implementations.
 """
 
 from __future__ import annotations
@@ -38,6 +42,35 @@ def is_held_out_variant(fault_params: dict[str, Any] | None) -> bool:
         return True
     joints = list(fp.get("joints") or []) + ([fp["joint"]] if fp.get("joint") else [])
     return any(j in HELD_OUT_JOINTS for j in joints)
+
+
+def held_out_implementations() -> frozenset[str]:
+    """The fault names of the second implementations (:data:`rapt.sim.faults.ALT_FAULTS`)."""
+    from rapt.sim.faults import ALT_FAULTS
+
+    return frozenset(ALT_FAULTS)
+
+
+def is_held_out_implementation(row: dict[str, Any] | None) -> bool:
+    """True for a library row (or an episode's ``fault_params``) of a second implementation of
+    a fault category: named as one, or recorded with an ``implementation``."""
+    r = row or {}
+    fp = r.get("fault_params") if "fault_params" in r else r
+    fp = fp or {}
+    names = held_out_implementations()
+    return r.get("fault") in names or fp.get("fault") in names or bool(fp.get("implementation"))
+
+
+def training_split(split, keep_variants: bool = False):
+    """The rows of ``split`` a diagnosis model may train on, and how many were removed: never a
+    second implementation (:func:`is_held_out_implementation`); no held-out variant
+    (:func:`is_held_out_variant`) unless ``keep_variants``."""
+    impl = np.array([is_held_out_implementation(r) for r in split.rows], bool)
+    var = np.array([is_held_out_variant(r.get("fault_params")) for r in split.rows], bool)
+    drop = impl | (var & (not keep_variants))
+    removed = {"implementations": int(impl.sum()),
+               "variants": 0 if keep_variants else int((var & ~impl).sum())}  # fmt: skip
+    return split.subset(~drop), removed
 
 
 def scores(ranked: Sequence[Sequence[str]], truth: Sequence[str]) -> dict[str, Any]:
@@ -157,10 +190,14 @@ def evaluate_split(library, split: str, model_dir=None, variants: str = "all",
     """Scores of the learned model (when given), of the rubric and, where the splits stored
     their evidence, of the two combined (``combine_cfg``: a
     :class:`rapt.diagnose.combine.CombineConfig`, default its defaults) on library split(s)
-    ``split`` (see :func:`select_splits`); ``variants``: all, held_out or standard."""
+    ``split`` (see :func:`select_splits`); ``variants``: all, held_out, standard or
+    implementations (see :data:`VARIANTS`). ``by_fault``: the same per recorded fault name."""
     s, evidences = _select(library, split, variants)
+    faults = [str(r.get("fault", "")) for r in s.rows]
+    rubric = rubric_rankings(s.X, s.feature_names)
     out: dict[str, Any] = {"split": split, "variants": variants,
-                           "rubric": scores(rubric_rankings(s.X, s.feature_names), s.labels)}  # fmt: skip
+                           "rubric": scores(rubric, s.labels),
+                           "by_fault": {"rubric": by_fault(rubric, s.labels, faults)}}  # fmt: skip
     if model_dir is not None:
         from dataclasses import asdict
 
@@ -174,21 +211,44 @@ def evaluate_split(library, split: str, model_dir=None, variants: str = "all",
             ranked, ds = combined_rankings(combination_inputs(model, s, evidences), cfg)
             out["combined"] = scores(ranked, s.labels)
             out["combination"] = {"config": asdict(cfg), **combination_summary(ds, s.labels)}
+            out["by_fault"]["combined"] = by_fault(ranked, s.labels, faults)
+        out["by_fault"]["model"] = by_fault(model_rankings(model, s.X, s.feature_names),
+                                            s.labels, faults)  # fmt: skip
     return out
+
+
+def by_fault(ranked: Sequence[Sequence[str]], truth: Sequence[str],
+             faults: Sequence[str]) -> dict[str, dict[str, Any]]:  # fmt: skip
+    """Per recorded fault name (a standard fault or a second implementation): its cause, n, top-1
+    and top-3 counts."""
+    out: dict[str, dict[str, Any]] = {}
+    for keys, want, f in zip(ranked, truth, faults, strict=True):
+        row = out.setdefault(f, {"cause": want, "n": 0, "top1": 0, "top3": 0})
+        row["n"] += 1
+        row["top1"] += keys[0] == want
+        row["top3"] += want in keys[:3]
+    return dict(sorted(out.items()))
+
+
+VARIANTS = ("all", "held_out", "standard", "implementations")
+"""Row selections of a split: every row; the held-out variants of the standard implementations;
+the other standard rows; the second implementations."""
 
 
 def _select(library, split: str, variants: str):
     """The split(s) and their evidence (or None), restricted to ``variants``."""
-    if variants not in ("all", "held_out", "standard"):
+    if variants not in VARIANTS:
         from rapt.errors import ConfigError
 
-        raise ConfigError(f"variants={variants!r}; choose all, held_out or standard")
+        raise ConfigError(f"variants={variants!r}; choose {', '.join(VARIANTS)}")
     s, evidences = select_splits(library, split), select_evidence(library, split)
     if evidences is not None and len(evidences) != len(s):
         evidences = None  # a split rebuilt without its evidence
     if variants != "all":
+        impl = np.array([is_held_out_implementation(r) for r in s.rows], bool)
         held = np.array([is_held_out_variant(r.get("fault_params")) for r in s.rows], bool)
-        keep = held if variants == "held_out" else ~held
+        keep = {"implementations": impl, "held_out": held & ~impl,
+                "standard": ~held & ~impl}[variants]  # fmt: skip
         s = s.subset(keep)
         evidences = None if evidences is None else [e for e, k in zip(evidences, keep) if k]
     return s, evidences
@@ -271,6 +331,8 @@ def split_markdown(res: dict[str, Any]) -> str:
     for who in ("model", "rubric", "combined"):
         if who in res:
             parts.append(f"### {who}: {res['split']} ({res['variants']})\n\n{markdown(res[who])}\n")
+    if res.get("variants") == "implementations" and "by_fault" in res:
+        parts.append(by_fault_markdown(res["by_fault"]) + "\n")
     if "combination" in res:
         c = res["combination"]
         parts.append(f"combination {c['config']['margin']:g} / {c['config']['min_check']:g} "
@@ -279,6 +341,18 @@ def split_markdown(res: dict[str, Any]) -> str:
                      f"right, {c['changed_overruling_right']} overruling a right classifier; "
                      f"{c['changed_by_cause']})\n")  # fmt: skip
     return "\n".join(parts)
+
+
+def by_fault_markdown(table: dict[str, dict[str, dict[str, Any]]]) -> str:
+    """:func:`evaluate_split`'s ``by_fault`` as one Markdown table: top-1 / top-3 counts per fault
+    name for each ranking."""
+    who = [w for w in ("model", "rubric", "combined") if w in table]
+    lines = ["| fault | cause | n | " + " | ".join(f"{w} top-1 / top-3" for w in who) + " |",
+             "|---|---|---|" + "---|" * len(who)]  # fmt: skip
+    for f, row in next(iter(table.values())).items():
+        cells = [f"{table[w][f]['top1']} / {table[w][f]['top3']}" for w in who]
+        lines.append(f"| {f} | {row['cause']} | {row['n']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def sweep_markdown(rows: list[dict[str, Any]]) -> str:
@@ -301,7 +375,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--library", help="fault library directory")
     ap.add_argument("--split", default="test")
     ap.add_argument("--model", help="diagnosis model directory (rapt diagnose train)")
-    ap.add_argument("--variants", choices=("all", "held_out", "standard"), default="all")
+    ap.add_argument("--variants", choices=VARIANTS, default="all")
     ap.add_argument("--table", action="store_true", help="Markdown instead of JSON")
     ap.add_argument("--margin", type=float, help="combination: the rubric's lead to decide")
     ap.add_argument("--min-check", type=float, help="combination: the direct checks' weight")
