@@ -287,3 +287,29 @@ def test_collect_alt_keeps_each_implementation_in_the_episode_meta():
     for m in eps.meta:
         fp = m["fault_params"]
         assert fp["category"] == ALT_FAULT_TYPES[fp["fault"]].category
+
+
+def test_sole_friction_on_the_mjlab_model_leaves_the_other_foot_its_friction():
+    """mjlab's feet collide dynamically (no pairs; MuJoCo takes the larger friction): the floor
+    drops to mu, the other foot's geoms take the floor's old value, the chosen foot stays at 0."""
+    import mujoco
+
+    from rapt.sim import Simulator
+    from rapt.sim.assets import mjlab_available
+
+    if not mjlab_available():
+        pytest.skip("mjlab assets missing")
+    sim = Simulator("velocity", "ppo", robot_model="mjlab")
+    sim.run(1, seconds=SECONDS)
+    floor0 = sim.model.geom_friction[sim.g1.floor, 0]
+    f = _fault("friction_sole", severity=1.0)
+    sim.run(1, seconds=SECONDS, fault=f)
+    m, side = sim.model, f.params["foot"]
+    other = "left" if side == "right" else "right"
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in range(m.ngeom)]
+    mine = [g for g, n in enumerate(names) if n.startswith(f"{side}_foot")]
+    theirs = [g for g, n in enumerate(names) if n.startswith(f"{other}_foot")]
+    assert m.npair == 0 and mine and theirs
+    assert m.geom_friction[sim.g1.floor, 0] == pytest.approx(f.params["mu"])
+    np.testing.assert_allclose(m.geom_friction[theirs, 0], floor0)
+    assert np.all(m.geom_friction[mine, 0] < f.params["mu"] + 1e-9)
