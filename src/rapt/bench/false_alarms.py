@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from rapt.calibrate.gates import GateConfig
+from rapt.calibrate.online import OnlineConfig
 from rapt.data import Episodes
 
 TASK_SEEDS = {"velocity": 51_000, "dance": 53_000}
@@ -216,9 +217,11 @@ def _calibration_summary(rep: dict[str, Any]) -> dict[str, Any]:
 
 
 def protocol_b(ckpt, sets: dict[str, Episodes], traces_of, minutes: tuple[float, ...] = (3.0, 10.0),
-               domain: str = "shifted"):  # fmt: skip
-    """The default variant deployed on ``domain``: with the simulation calibration, and after
-    adapting it on the first ``minutes`` of deployment runs. Row keys: ``nominal``, ``faulted``."""
+               domain: str = "shifted", online=None):  # fmt: skip
+    """The default variant deployed on ``domain``: with the simulation calibration, after
+    adapting it on the first ``minutes`` of deployment runs, and (``online``, an
+    :class:`~rapt.calibrate.online.OnlineConfig`) with guarded online adaptation after the
+    longest of them. Row keys: ``nominal``, ``faulted``."""
     from rapt.monitor.calibrate import adapt_checkpoint
 
     shifted = {k: (sets[f"{domain}_{k}"], traces_of(f"{domain}_{k}")) for k in ("nominal", "faulted")}
@@ -232,7 +235,43 @@ def protocol_b(ckpt, sets: dict[str, Episodes], traces_of, minutes: tuple[float,
         row = {k: _metrics(cal, tr, e) for k, (e, tr) in shifted.items()}
         row["adaptation"] = _calibration_summary(cal.report).get("adaptation")
         rows[f"adapted on {m:g} min"] = row
+    if online is not None and minutes:
+        m = max(minutes)
+        n = max(1, int(round(m / per_run)))
+        rows[f"adapted on {m:g} min, then online"] = protocol_b_online(
+            ckpt, deploy.select(range(min(n, len(deploy)))), shifted, online)
     return rows
+
+
+def protocol_b_online(ckpt, deploy: Episodes, sets: dict[str, tuple[Episodes, list]],
+                      config, order_seed: int = 0) -> dict[str, Any]:  # fmt: skip
+    """Guarded online adaptation (:mod:`rapt.calibrate.online`) over the deployment: the
+    offline adaptation's data first, then every nominal and faulted run in one seeded random
+    order, each scored by the calibration in force when it ran and offered afterwards."""
+    from rapt.calibrate.online import OnlineAdaptation
+    from rapt.evaluate.report import deployment_metrics
+    from rapt.monitor.calibrate import deployment_traces
+
+    fit_on, _, _, _ = deployment_traces(ckpt, deploy)
+    online = OnlineAdaptation(ckpt.require_calibration(), fit_on, config, dt=deploy.dt)
+    order = [(k, i) for k in ("nominal", "faulted") for i in range(len(sets[k][1]))]
+    order = [order[j] for j in np.random.default_rng(order_seed).permutation(len(order))]
+    streams: dict[str, list] = {k: [None] * len(sets[k][1]) for k in ("nominal", "faulted")}
+    taken = {"nominal": 0, "faulted": 0}
+    for kind, i in order:
+        trace = sets[kind][1][i]
+        s = online.calibration.stream([trace])[0]
+        streams[kind][i] = s
+        taken[kind] += online.offer(trace, s)
+    cal = online.calibration
+    row: dict[str, Any] = {}
+    for kind, (eps, _) in sets.items():
+        row[kind] = with_falls(deployment_metrics(streams[kind], eps, cal), streams[kind], eps,
+                               cal.config)  # fmt: skip
+    row["online"] = {**online.summary(), "accepted_nominal": taken["nominal"],
+                     "accepted_faulted": taken["faulted"], "max_cusum": online.cfg.max_cusum,
+                     "refit_every": online.cfg.refit_every}  # fmt: skip
+    return row
 
 
 def run_study(out: Path, cfg: StudyConfig, split: str = "dev", log=print) -> dict[str, Any]:
@@ -275,7 +314,8 @@ def run_study(out: Path, cfg: StudyConfig, split: str = "dev", log=print) -> dic
         result["protocol_b"] = {}
         for domain in cfg.protocol_b_domains:
             log(f"protocol B: {domain}")
-            result["protocol_b"][domain] = protocol_b(ckpt_default, sets, traces_of, domain=domain)
+            result["protocol_b"][domain] = protocol_b(ckpt_default, sets, traces_of, domain=domain,
+                                                      online=OnlineConfig())  # fmt: skip
             _write(out, split, result)
     result["seconds"] = time.time() - t0
     _write(out, split, result)
@@ -351,6 +391,19 @@ def render(result: dict[str, Any]) -> str:
                          f"{_f(n['false_alarms_per_hour'])} ({_f(n['false_alarms_per_hour_upper'])}) | "
                          f"{_falls(n)} | {_f(f['caught_after_onset'], 3)} | "
                          f"{_f(f['caught_survived'], 3)} |")  # fmt: skip
+        for name, row in rows.items():
+            if "online" in row:
+                o = row["online"]
+                lines += ["", f"{name}: {o['accepted_nominal']} nominal and "
+                          f"{o['accepted_faulted']} faulted runs taken into the adaptation "
+                          f"({o['refused_runs']} refused: an alarm, or CUSUM risk >= {o['max_cusum']:g}), "
+                          f"{o['refits']} refits, {_f(o['minutes'], 1)} min in the end."]  # fmt: skip
+        slow = ("obs_scaling", "motor_dynamics")
+        cells = {name: row["faulted"].get("per_fault_caught", {}) for name, row in rows.items()}
+        if any(cells.values()):
+            lines += ["", "Slow faults caught: " + "; ".join(
+                f"{name}: " + ", ".join(f"{k} {c[k]['caught']:.2f}" for k in slow if k in c)
+                for name, c in cells.items() if c)]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

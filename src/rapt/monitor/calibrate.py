@@ -170,9 +170,8 @@ def adapt_checkpoint(
     """Adapt a calibrated checkpoint to minutes of nominal ``deployment`` data (see
     :mod:`rapt.calibrate.adapt`); the held-out share measures the adapted false-alarm rate."""
     base = ckpt.require_calibration()
-    deployment, dropped = _nominal(deployment)
-    traces = Scorer(ckpt).score_episodes(deployment)
-    fit_on, holdout = _split(traces, holdout_fraction, seed)
+    fit_on, holdout, deployment, dropped = deployment_traces(ckpt, deployment, holdout_fraction,
+                                                             seed)  # fmt: skip
     calib = adapt_calibration(base, fit_on, dt=ckpt.dt)
     if holdout:
         from rapt.calibrate.per_hour import validate
@@ -182,6 +181,17 @@ def adapt_checkpoint(
     return ckpt.with_calibration(calib), calib
 
 
+def deployment_traces(ckpt: Checkpoint, deployment: Episodes, holdout_fraction: float = 0.3,
+                      seed: int = 0) -> tuple[list, list | None, Episodes, int]:  # fmt: skip
+    """The deployment runs :func:`adapt_checkpoint` adapts on: the nominal ones (not labelled
+    anomalous, not ending in a fall) scored by ``ckpt``, split into (fit, holdout); with the
+    nominal episodes and the number left out."""
+    deployment, dropped = _nominal(deployment)
+    traces = Scorer(ckpt).score_episodes(deployment)
+    fit_on, holdout = _split(traces, holdout_fraction, seed)
+    return fit_on, holdout, deployment, dropped
+
+
 def _finish(calib: Calibration, nominal: Episodes, dropped: int) -> None:
     calib.staleness = StalenessGuard().fit(nominal).to_dict()
     calib.report = calib.report.with_(source=nominal.source, dropped_anomalous=int(dropped),
@@ -189,4 +199,4 @@ def _finish(calib: Calibration, nominal: Episodes, dropped: int) -> None:
 
 
 __all__ = ["CrossValidated", "adapt_checkpoint", "calibrate_checkpoint", "cross_validate",
-           "fit_traces", "recalibration_config", "split_indices"]
+           "deployment_traces", "fit_traces", "recalibration_config", "split_indices"]
