@@ -93,8 +93,12 @@ class DiagnosisModel:
         return e / e.sum(axis=1, keepdims=True)
 
     def features_of(self, features: dict[str, float]) -> np.ndarray:
-        """(F,) in the model's order; a feature the model knows but ``features`` lacks is NaN."""
-        return np.array([features.get(n, math.nan) for n in self.feature_names], np.float32)
+        """(F,) in the model's order; a feature the model knows but ``features`` lacks is NaN
+        (a :class:`rapt.diagnose.features.FeatureRow` also answers from its other sets, so a
+        model trained on any feature set ranks from ``evidence_features(evidence)``)."""
+        extra = getattr(features, "extra", {})
+        return np.array([features[n] if n in features else extra.get(n, math.nan)
+                         for n in self.feature_names], np.float32)  # fmt: skip
 
     def reasons(self, x: np.ndarray, cls: int, k: int = 3) -> list[str]:
         """The ``k`` features that point most at class ``cls``: this episode's standardised

@@ -10,6 +10,16 @@ task and policy names) never are, and the tests enforce it.
 A value that cannot be computed (a check that did not run, a role that is missing) is NaN, which
 the gradient-boosted trees route on their own; ``checks_not_run`` counts those checks so the model
 and the reader know the evidence was incomplete.
+
+**Feature sets** (:data:`FEATURE_SETS`). ``v1`` is the set the shipped model was trained on, in its
+order; :func:`evidence_features` returns it by default. ``monitor`` are the monitor-relative forms
+of the score-derived features (:func:`monitor_relative`): the risk profile as a share of the
+alarm's own peak, the fired gates relative to each other, and the fired dimensions' scores in
+units of the monitor's own nominal tails (``evidence["monitor_scale"]``, the calibration's
+per-dimension base, tail threshold and nominal quantiles and its global scale). ``v2`` is ``v1``
+without the raw score magnitudes that move between monitors (:data:`MONITOR_SCALED`), plus the
+``monitor`` features. Whatever set is asked for, the returned row also carries the others
+(:attr:`FeatureRow.extra`), so a model trained on any set ranks from ``evidence_features``.
 """
 
 from __future__ import annotations
@@ -21,7 +31,7 @@ import numpy as np
 
 READS = (
     "detection", "episode", "saliency", "saliency_roles", "risk_profile", "concentration",
-    "signatures", "checks",
+    "signatures", "checks", "monitor_scale",
 )  # fmt: skip
 """The evidence sections features are computed from; nothing else is read."""
 
@@ -31,6 +41,12 @@ NEVER_READ = ("ground_truth", "context", "fault_params", "obs_clean", "fell", "f
 ROLES = ("joint_pos", "joint_vel", "gyro", "gravity", "orientation", "command", "last_action",
          "action_input", "other")  # fmt: skip
 CHECKS = ("position_velocity", "imu", "tracking")
+MONITOR_SCALED = ("det_peak_risk_log", "gate_local_max_log", "gate_global_risk_log",
+                  "risk_before_mean", "risk_before_max", "risk_after_1s_mean", "risk_after_3s_mean",
+                  "risk_after_3s_max")  # fmt: skip
+"""``v1`` features that are raw risk magnitudes: how far the same fault takes the risk depends on
+how sensitive a monitor is relative to its own nominal tails, so they move between monitors;
+``v2`` replaces them by their monitor-relative forms (:func:`monitor_relative`)."""
 RISK_KEYS = ("before_mean", "before_max", "rise_s", "after_1s_mean", "after_3s_mean",
              "after_3s_max", "after_3s_alarm", "peak_after_s", "log_after_s")  # fmt: skip
 """The keys of ``evidence["risk_profile"]`` (:func:`rapt.explain.evidence.risk_profile`)."""
@@ -178,6 +194,86 @@ def _tracking(tr: dict[str, Any] | None, out: dict[str, float]) -> None:
     out["trk_common_rad"] = _f(com["size_rad"]) if com else (0.0 if ok else math.nan)
 
 
+def _ratio_log(a: Any, b: Any) -> float:
+    """log(a / b), NaN unless both are positive and finite."""
+    x, y = _f(a), _f(b)
+    return math.log(x / y) if x > 0 and y > 0 else math.nan
+
+
+def _tail_units(ms: dict[str, Any], name: str, risk: float) -> tuple[float, float]:
+    """One fired dimension's local risk as (exceedance over its tail threshold, score in its
+    nominal quantile range) from the monitor's calibration scale: ``(s - base) / (thr - base)``
+    and ``(s - q50) / (qhi - q50)`` with ``s = base + risk * risk_scale * (thr - base)``."""
+    try:
+        j = ms["names"].index(name)
+        base, thr, k = float(ms["local_base"][j]), float(ms["local_thr"][j]), float(ms["risk_scale"])
+    except (KeyError, ValueError, TypeError, IndexError):
+        return math.nan, math.nan
+    tail = risk * k
+    q50, qhi = ms.get("score_q50"), ms.get("score_qhi")
+    if q50 is None or qhi is None or not float(qhi[j]) > float(q50[j]):
+        return tail, math.nan
+    score = base + tail * (thr - base)
+    return tail, (score - float(q50[j])) / (float(qhi[j]) - float(q50[j]))
+
+
+def monitor_relative(ev: dict[str, Any], out: dict[str, float]) -> None:
+    """Score-derived features relative to the monitor that produced them (the ``monitor`` set).
+
+    * ``m_risk_*_rel``: the risk profile before and after the alarm as a share of the episode's
+      peak risk (a monitor twice as sensitive to this fault doubles both);
+    * ``m_gate_*``: the fired local gates relative to each other and to the global gate (the top
+      dimension's share of the fired local risk, log global over top local risk);
+    * ``m_gate_local_tail_log`` / ``m_gate_local_z_log``: the top fired dimension's score in
+      units of that dimension's own tail threshold (the per-hour operating point's global scale
+      taken out) and of its nominal median-to-upper-quantile range, from
+      ``evidence["monitor_scale"]`` (NaN for evidence built before it was stored);
+    * ``m_global_z_log``: the mean score at the alarm over the calibration's nominal range of it;
+    * ``m_sal_role_*``, ``m_sal_group_*``: the saliency shares of the observation channels only
+      (a forward-dynamics monitor also attributes to its action inputs, a reconstruction
+      monitor has none, which shrinks every other share).
+    """
+    det = ev.get("detection", {})
+    gates = det.get("gates", {})
+    prof = ev.get("risk_profile") or {}
+    peak = _f(det.get("peak_risk"))
+    for k in ("before_mean", "before_max", "after_1s_mean", "after_3s_mean", "after_3s_max"):
+        v = _f(prof.get(k))
+        out[f"m_risk_{k}_rel"] = v / peak if peak > 0 and math.isfinite(v) else math.nan
+    local = [(g.get("name"), _f(g.get("risk"))) for g in gates.get("local", [])]
+    local = [(n, r) for n, r in local if math.isfinite(r)]
+    total = sum(r for _, r in local)
+    out["m_gate_local_top_share"] = max(r for _, r in local) / total if total > 0 else math.nan
+    top = max(local, key=lambda x: x[1]) if local else (None, math.nan)
+    out["m_gate_global_over_local_log"] = _ratio_log(gates.get("global_risk"), top[1])
+    sr = ev.get("saliency_roles") or {}
+    roles = sr.get("roles") or {}
+    obs_share = 1.0 - _f(roles.get("action_input", 0.0))
+    for r in ROLES:
+        if r != "action_input":
+            v = _f(roles.get(r, 0.0))
+            out[f"m_sal_role_{r}"] = v / obs_share if obs_share > 1e-9 else math.nan
+    groups = sorted((v for k, v in (sr.get("groups") or {}).items() if k != "action_input"),
+                    reverse=True)  # fmt: skip
+    gsum = sum(groups)
+    out["m_sal_group_top"] = groups[0] / gsum if gsum > 0 else math.nan
+    out["m_sal_group_second"] = groups[1] / gsum if len(groups) > 1 and gsum > 0 else math.nan
+    ms = ev.get("monitor_scale") or {}
+    tail, z = _tail_units(ms, top[0], top[1]) if local and ms else (math.nan, math.nan)
+    out["m_gate_local_tail_log"] = _log(tail) if tail > 0 else math.nan
+    out["m_gate_local_z_log"] = _log(z) if z > 0 else math.nan
+    g = math.nan
+    try:
+        gr, k = _f(gates.get("global_risk")), float(ms["risk_scale"])
+        base, thr = float(ms["global_base"]), float(ms["global_thr"])
+        q50, qhi = float(ms["global_q50"]), float(ms["global_qhi"])
+        if qhi > q50:
+            g = (base + gr * k * (thr - base) - q50) / (qhi - q50)
+    except (KeyError, TypeError, ValueError):
+        pass
+    out["m_global_z_log"] = _log(g) if g > 0 else math.nan
+
+
 def _rubric(ev: dict[str, Any], out: dict[str, float]) -> None:
     from rapt.diagnose.offline import offline_scores
     from rapt.diagnose.taxonomy import DEFAULT_TAXONOMY
@@ -187,10 +283,49 @@ def _rubric(ev: dict[str, Any], out: dict[str, float]) -> None:
         out[f"rubric_{c.key}"] = float(scores.get(c.key, (0.0, []))[0])
 
 
-def evidence_features(evidence: dict[str, Any]) -> dict[str, float]:
-    """Name -> value (NaN where not computable) of one evidence package, in a fixed order.
+class FeatureRow(dict):
+    """The features of one feature set, name -> value in the set's order, plus :attr:`extra`:
+    the features of the other sets of the same evidence (so that a model names what it needs)."""
+
+    extra: dict[str, float]
+
+    def __init__(self, values: dict[str, float], extra: dict[str, float] | None = None):
+        super().__init__(values)
+        self.extra = dict(extra or {})
+
+    def value(self, name: str) -> float:
+        """The feature ``name`` from this set or another (NaN when no set has it)."""
+        return self[name] if name in self else self.extra.get(name, math.nan)
+
+
+FEATURE_SETS = ("v1", "monitor", "v2", "all")
+"""``v1``: the original features (the shipped model's); ``monitor``: the monitor-relative forms
+only; ``v2``: ``v1`` without :data:`MONITOR_SCALED` plus ``monitor``; ``all``: ``v1`` plus
+``monitor``."""
+
+
+def evidence_features(evidence: dict[str, Any], feature_set: str = "v1") -> FeatureRow:
+    """Name -> value (NaN where not computable) of one evidence package, in a fixed order, for
+    ``feature_set`` (:data:`FEATURE_SETS`); the other sets' features ride along in ``extra``.
 
     Reads only the sections in :data:`READS`."""
+    if feature_set not in FEATURE_SETS:
+        raise ValueError(f"feature set {feature_set!r}; known: {', '.join(FEATURE_SETS)}")
+    v1 = _v1_features(evidence)
+    ev = {k: evidence[k] for k in READS if k in evidence}
+    mon: dict[str, float] = {}
+    monitor_relative(ev, mon)
+    sets = {
+        "v1": v1,
+        "monitor": mon,
+        "v2": {**{k: v for k, v in v1.items() if k not in MONITOR_SCALED}, **mon},
+        "all": {**v1, **mon},
+    }
+    chosen = sets[feature_set]
+    return FeatureRow(chosen, {k: v for k, v in sets["all"].items() if k not in chosen})
+
+
+def _v1_features(evidence: dict[str, Any]) -> dict[str, float]:
     ev = {k: evidence[k] for k in READS if k in evidence}
     ev.setdefault("checks", {})
     ev.setdefault("signatures", [])
@@ -209,8 +344,9 @@ def evidence_features(evidence: dict[str, Any]) -> dict[str, float]:
     return out
 
 
-def feature_matrix(evidences: list[dict[str, Any]]) -> tuple[np.ndarray, list[str]]:
-    """(N, F) float32 and the feature names, from evidence packages."""
-    rows = [evidence_features(e) for e in evidences]
+def feature_matrix(evidences: list[dict[str, Any]],
+                   feature_set: str = "v1") -> tuple[np.ndarray, list[str]]:  # fmt: skip
+    """(N, F) float32 and the feature names of ``feature_set``, from evidence packages."""
+    rows = [evidence_features(e, feature_set) for e in evidences]
     names = list(rows[0]) if rows else []
     return np.array([[r.get(n, math.nan) for n in names] for r in rows], np.float32), names

@@ -69,9 +69,10 @@ def episode_rows(
     channels: ChannelSchema | None = None,
     cfg: SaliencyConfig | None = None,
     progress: Callable[[str], None] | None = None,
+    feature_set: str = "v1",
 ) -> tuple[list[dict[str, float]], list[dict[str, Any]], dict[str, int], list[dict[str, Any]]]:
-    """Features, row records and evidence packages of the detected faulted episodes of one
-    file, plus counts."""
+    """Features (of ``feature_set``, :data:`rapt.diagnose.features.FEATURE_SETS`), row records
+    and evidence packages of the detected faulted episodes of one file, plus counts."""
     cfg = cfg or LIBRARY_SALIENCY
     feats, rows, evidences = [], [], []
     counts = {"faulted": 0, "detected_after_onset": 0, "alarm_before_onset": 0, "missed": 0}
@@ -91,7 +92,7 @@ def episode_rows(
         counts["detected_after_onset"] += 1
         ev = build_evidence(ckpt, episodes, i, cfg=cfg, keyframe=False, channels=channels,
                             detection=det)  # fmt: skip
-        feats.append(evidence_features(ev))
+        feats.append(evidence_features(ev, feature_set))
         evidences.append(ev)
         meta = ep.meta or {}
         rows.append({
@@ -112,13 +113,18 @@ def build_split(
     channels: ChannelSchema | None = None,
     cfg: SaliencyConfig | None = None,
     progress: Callable[[str], None] | None = None,
+    feature_set: str = "v1",
 ) -> Split:
-    """Build (or rebuild) ``split`` of ``library`` from episode files and write it."""
+    """Build (or rebuild) ``split`` of ``library`` from episode files and write it.
+
+    Splits built with different monitors may share a library (e.g. ``train-A-9100`` and
+    ``train-B-9100``): ``<split>.split.json`` names the monitor (its objective and the SHA-256 of
+    its calibration) so that a split's monitor can be told apart."""
     out = Path(library)
     out.mkdir(parents=True, exist_ok=True)
     feats, rows, evidences, counts, t0 = [], [], [], {}, time.time()
     for src in sources:
-        f, r, c, e = episode_rows(ckpt, Episodes.load(src), channels, cfg, progress)
+        f, r, c, e = episode_rows(ckpt, Episodes.load(src), channels, cfg, progress, feature_set)
         feats += f
         rows += r
         evidences += e
@@ -129,7 +135,8 @@ def build_split(
     save_split(out, split, split_rows, {
         "sources": [str(s) for s in sources], "counts": counts, "rows": len(rows),
         "seconds": round(time.time() - t0, 1), "saliency": asdict(cfg or LIBRARY_SALIENCY),
-        "monitor_dims": len(ckpt.dim_names),
+        "monitor_dims": len(ckpt.dim_names), "monitor": monitor_identity(ckpt),
+        "feature_set": feature_set,
     })  # fmt: skip
     with gzip.open(out / f"{split}.evidence.jsonl.gz", "wt") as fh:
         for ev in evidences:
@@ -137,20 +144,33 @@ def build_split(
     return split_rows
 
 
-def refeaturize(library: str | os.PathLike, split: str) -> Split:
-    """Recompute a split's features from its stored evidence (after the features changed)."""
+def monitor_identity(ckpt: Checkpoint) -> dict[str, Any]:
+    """Which monitor built a split: its objective and the SHA-256 of its calibration (two
+    monitors, or two calibrations of one, differ in it)."""
+    import hashlib
+
+    cal = ckpt.require_calibration()
+    digest = hashlib.sha256(json.dumps(_jsonable(cal.to_dict()), sort_keys=True).encode()).hexdigest()
+    return {"objective": ckpt.model.objective, "calibration_sha256": digest[:16]}
+
+
+def refeaturize(library: str | os.PathLike, split: str, feature_set: str = "v1") -> Split:
+    """Recompute a split's features (of ``feature_set``) from its stored evidence (after the
+    features changed)."""
     p = Path(library) / f"{split}.evidence.jsonl.gz"
     if not p.exists():
         raise DataError(f"{p}: no stored evidence for split {split!r}; rebuild it with "
                         "'rapt diagnose library'")  # fmt: skip
     with gzip.open(p, "rt") as fh:
-        feats = [evidence_features(json.loads(line)) for line in fh if line.strip()]
+        feats = [evidence_features(json.loads(line), feature_set) for line in fh if line.strip()]
     old = load_split(library, split)
     names = list(feats[0]) if feats else []
     X = np.array([[f.get(n, np.nan) for n in names] for f in feats], np.float32)
     new = Split(X.reshape(len(feats), len(names)), names, old.labels, old.rows)
     info_file = Path(library) / f"{split}.split.json"
     info = json.loads(info_file.read_text()) if info_file.exists() else None
+    if info is not None:
+        info["feature_set"] = feature_set
     save_split(library, split, new, info)
     return new
 

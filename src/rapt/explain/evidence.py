@@ -1,7 +1,8 @@
 """The evidence package of one detected episode: JSON plus figures.
 
 ``evidence.json`` holds what a diagnosis may use (detection, gates, saliency summary, kinematic
-signatures, physical consistency checks, command history, task context) and, apart under
+signatures, physical consistency checks, the monitor's calibration scale, command history, task
+context) and, apart under
 ``ground_truth``, the recorded fault label, which no diagnosis reads; it is there for evaluation
 only.
 """
@@ -196,6 +197,35 @@ def risk_profile(risk: np.ndarray, step: int, dt: float) -> dict[str, float]:
     }
 
 
+def calibration_scale(cal: Any) -> dict[str, Any]:
+    """What the monitor's own calibration knows about its nominal scores, for expressing
+    score-derived evidence relative to this monitor (``evidence["monitor_scale"]``).
+
+    Per dimension (in the monitor's order, ``names``): the local gate's base and tail threshold
+    and the nominal score quantiles ``score_q50`` / ``score_qhi``; the same for the mean score
+    (``global_*``); and ``risk_scale``, the global scale the per-hour operating point put on the
+    single-step gates (risk 1.0 = a score ``base + risk_scale * (thr - base)``). Quantiles the
+    calibration did not record are None."""
+    rep = cal.report
+
+    def opt(key: str) -> Any:
+        v = rep.get(key) if hasattr(rep, "get") else None
+        return None if v is None else np.asarray(v, np.float64).tolist()
+
+    return {
+        "names": list(cal.dim_names),
+        "risk_scale": float(cal.risk_scale),
+        "local_base": np.asarray(cal.local_base, np.float64).tolist(),
+        "local_thr": np.asarray(cal.local_thr, np.float64).tolist(),
+        "score_q50": opt("score_q50"),
+        "score_qhi": opt("score_qhi"),
+        "global_base": float(cal.global_base),
+        "global_thr": float(cal.global_thr),
+        "global_q50": opt("mean_q50"),
+        "global_qhi": opt("mean_qhi"),
+    }
+
+
 def build_evidence(
     ckpt: Checkpoint,
     episodes: Episodes,
@@ -262,6 +292,7 @@ def build_evidence(
         "checks": physical_checks(
             ep.obs, schema, ep.actions, episodes.action_names, episodes.dt, step, onset
         ),
+        "monitor_scale": calibration_scale(ckpt.require_calibration()),
         "commands": _command_history(episodes, schema, index, step),
         "context": {k: meta[k] for k in CONTEXT_META if k in meta},
         "figures": {},
