@@ -13,7 +13,6 @@ the simulator happened to produce it.
 
 from __future__ import annotations
 
-from collections import deque
 from typing import ClassVar
 
 import numpy as np
@@ -21,7 +20,8 @@ import numpy as np
 from rapt.sim._math import quat_from_axis_angle, quat_mul
 from rapt.sim.faults.actuator import MotorFailure
 from rapt.sim.faults.base import Fault, lerp
-from rapt.sim.faults.sensor import ObsSwap, _idx, _some_joints
+from rapt.sim.faults.physical import Push
+from rapt.sim.faults.sensor import ObsLatency, ObsSwap, _idx, _some_joints
 from rapt.sim.scene import CONTROL_DT, JOINTS, LEG_JOINTS
 from rapt.sim.sensors import Reading
 
@@ -236,7 +236,7 @@ class MotorLocked(AltFault):
         m.jnt_solimp[j, :3] = (0.99, 0.999, 0.001)
 
 
-class PushArm(AltFault):
+class PushArm(AltFault, Push):
     """A horizontal force on one hand for a short time (the hand hits a door frame or is pulled)."""
 
     name = "push_arm"
@@ -259,17 +259,8 @@ class PushArm(AltFault):
         super().bind(sim)
         self._b = _body(sim, self.params["body"])
 
-    def _steps(self) -> int:
-        return max(1, round(self.params["duration_s"] / CONTROL_DT))
-
-    def active(self, t):
-        return self.onset <= t < self.onset + self._steps()
-
-    def wrench(self, t):
-        if not self.active(t):
-            return None
-        f, a = self.params["force_n"], self.params["direction_rad"]
-        return self._b, np.array([f * np.cos(a), f * np.sin(a), 0, 0, 0, 0])
+    def _target(self) -> int:
+        return self._b
 
 
 class ActionJitter(AltFault):
@@ -305,7 +296,7 @@ class ActionJitter(AltFault):
         return self._applied[1]
 
 
-class ObsLatencyJoints(AltFault):
+class ObsLatencyJoints(AltFault, ObsLatency):
     """Only the joint encoders arrive k control steps late (a slow encoder bus); the IMU is on
     time."""
 
@@ -315,15 +306,7 @@ class ObsLatencyJoints(AltFault):
     kind = "observation"
     ranges = "joint positions and velocities delayed 1-8 control steps (IMU on time)"
 
-    @classmethod
-    def sample_params(cls, s, rng):
-        return {"steps": int(round(lerp(1, 8, s)))}
-
-    def bind(self, sim):
-        super().bind(sim)
-        self._buf = deque(maxlen=self.params["steps"] + 1)
-
-    def sense(self, r, t):
+    def sense(self, r, t):  # the delay and its buffer as in ObsLatency
         self._buf.append((r.q.copy(), r.dq.copy()))
         if t < self.onset:
             return r

@@ -30,11 +30,15 @@ class Push(Fault):
     def active(self, t):
         return self.onset <= t < self.onset + self._steps()
 
+    def _target(self) -> int:
+        """The body the force acts on."""
+        return self.sim.g1.torso
+
     def wrench(self, t):
         if not self.active(t):
             return None
         f, a = self.params["force_n"], self.params["direction_rad"]
-        return self.sim.g1.torso, np.array([f * np.cos(a), f * np.sin(a), 0, 0, 0, 0])
+        return self._target(), np.array([f * np.cos(a), f * np.sin(a), 0, 0, 0, 0])
 
 
 class Payload(Fault):
