@@ -21,6 +21,9 @@ from training as for the shipped model) on the ``train`` splits of all monitors 
 temperature on their ``val`` splits and scores the left-out monitor's ``--eval`` splits, for each
 rotation and each feature set; beside it, the model trained on the left-out monitor's own train
 splits (the within-monitor reference) and the shipped ``g1-v1``.
+
+``size`` is a control for ``cross``: one other monitor with twice the training episodes (its
+``train`` and ``train8`` splits) against two monitors with ``train`` each.
 """
 
 from __future__ import annotations
@@ -251,14 +254,19 @@ def cross_report(library: Path, eval_role: str, monitors: list[str], sets: list[
             own_tr = _train_rows(load(library, "train", held, fs))
             own_va = load(library, "val", held, fs) if eval_role != "val" else va
             own = _score(_fit(own_tr, own_va), te)
+            single = [_score(_fit(_train_rows(load(library, "train", m, fs)),
+                                  load(library, "val", m, fs)), te) for m in others]  # fmt: skip
             rows.append({"test_monitor": held, "train_monitors": others, "features": fs,
                          "n_train": len(tr), "n": cross["n"],
                          "cross_top1": cross["top1"], "cross_top3": cross["top3"],
+                         "single_top1": float(np.mean([x["top1"] for x in single])),
+                         "single_top3": float(np.mean([x["top3"] for x in single])),
                          "own_top1": own["top1"], "own_top3": own["top3"],
                          "cross_per_class": cross["per_class"]})  # fmt: skip
             print(f"{'+'.join(others)} -> {held} [{fs}]: n={cross['n']} cross "
-                  f"{cross['top1']:.3f}/{cross['top3']:.3f}, own {own['top1']:.3f}/"
-                  f"{own['top3']:.3f}", flush=True)
+                  f"{cross['top1']:.3f}/{cross['top3']:.3f}, one monitor "
+                  f"{rows[-1]['single_top1']:.3f}/{rows[-1]['single_top3']:.3f}, own "
+                  f"{own['top1']:.3f}/{own['top3']:.3f}", flush=True)
         te = load(library, eval_role, held, "v1")
         s = _score(shipped, te)
         rows.append({"test_monitor": held, "train_monitors": ["g1-v1 (its own library)"],
@@ -274,13 +282,41 @@ def cmd_cross(a) -> None:
                        a.sets.split(","))  # fmt: skip
     if a.json:
         Path(a.json).write_text(json.dumps(rep, indent=1))
-    print("\n| tested on | trained on | features | n | cross top-1 / top-3 | own monitor top-1 / top-3 |")
-    print("|---|---|---|---|---|---|")
+    print("\n| tested on | trained on | features | n | top-1 / top-3 | trained on one of them "
+          "(mean) | trained on the tested monitor |")
+    print("|---|---|---|---|---|---|---|")
+
+    def pct(r, k):
+        return f"{100 * r[k + '_top1']:.1f} % / {100 * r[k + '_top3']:.1f} %" if k + "_top1" in r else ""
+
     for r in rep["rows"]:
-        own = (f"{100 * r['own_top1']:.1f} % / {100 * r['own_top3']:.1f} %" if "own_top1" in r
-               else "")  # fmt: skip
         print(f"| {r['test_monitor']} | {'+'.join(r['train_monitors'])} | {r['features']} | {r['n']} "
-              f"| {100 * r['cross_top1']:.1f} % / {100 * r['cross_top3']:.1f} % | {own} |")
+              f"| {pct(r, 'cross')} | {pct(r, 'single')} | {pct(r, 'own')} |")
+    sets = list(dict.fromkeys(r["features"] for r in rep["rows"] if "own_top1" in r))
+    print("\n| features | mean over rotations: trained on the others | on one other | on the tested |")
+    print("|---|---|---|---|")
+    for fs in sets:
+        rs = [r for r in rep["rows"] if r["features"] == fs and "own_top1" in r]
+        m = {k: 100 * float(np.mean([r[k] for r in rs])) for k in
+             ("cross_top1", "cross_top3", "single_top1", "single_top3", "own_top1", "own_top3")}
+        print(f"| {fs} | {m['cross_top1']:.1f} % / {m['cross_top3']:.1f} % | {m['single_top1']:.1f} % "
+              f"/ {m['single_top3']:.1f} % | {m['own_top1']:.1f} % / {m['own_top3']:.1f} % |")
+
+
+def cmd_size(a) -> None:
+    """Control for the training-set size: one other monitor with twice the training episodes
+    (its ``train`` and ``train8`` splits) against two monitors with ``train`` each."""
+    from rapt.diagnose.library import concat
+
+    lib = Path(a.library)
+    print("| tested on | trained on | features | n train | n | top-1 / top-3 |\n|---|---|---|---|---|---|")
+    for pair in a.pairs.split(","):
+        held, src = pair.split(":")
+        for fs in a.sets.split(","):
+            tr = concat([_train_rows(load(lib, r, src, fs)) for r in ("train", "train8")])
+            res = _score(_fit(tr, load(lib, "val", src, fs)), load(lib, a.eval, held, fs))
+            print(f"| {held} | {src} (train + train8) | {fs} | {len(tr)} | {res['n']} | "
+                  f"{100 * res['top1']:.1f} % / {100 * res['top3']:.1f} % |", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -303,8 +339,13 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--monitors", default="")
     c.add_argument("--sets", default="v1,v2,all")
     c.add_argument("--json", default="")
+    z = sub.add_parser("size")
+    z.add_argument("--library", required=True)
+    z.add_argument("--eval", default="val")
+    z.add_argument("--pairs", default="A:C,B:A,C:A", help="TESTED:TRAINED_ON,...")
+    z.add_argument("--sets", default="v1,v2")
     a = p.parse_args(argv)
-    {"build": cmd_build, "shift": cmd_shift, "cross": cmd_cross}[a.cmd](a)
+    {"build": cmd_build, "shift": cmd_shift, "cross": cmd_cross, "size": cmd_size}[a.cmd](a)
     return 0
 
 
