@@ -40,6 +40,19 @@ def _split(rows, seed=0) -> Split:
     return Split(X, [f"rubric_{c}" for c in causes], [r["label"] for r in rows], rows)
 
 
+def test_the_diagnosis_knows_every_second_implementation_the_simulator_has():
+    """The diagnosis layer keeps its own list (it may not import the simulator): it must name
+    exactly the simulator's second implementations, each with its category's cause."""
+    from rapt.diagnose.evaluate import held_out_implementations
+    from rapt.diagnose.taxonomy import SIM_ALTERNATIVE_TO_CAUSE
+
+    assert held_out_implementations() == frozenset(ALT_FAULTS)
+    from rapt.sim.faults import ALT_FAULT_TYPES
+
+    for name, cls in ALT_FAULT_TYPES.items():
+        assert SIM_ALTERNATIVE_TO_CAUSE[name] == SIM_FAULT_TO_CAUSE[cls.category]
+
+
 def test_filter_finds_every_second_implementation_and_no_standard_fault():
     """By name or by a recorded implementation; none of the 15 standard faults, at any sampled
     parameters, counts as one."""

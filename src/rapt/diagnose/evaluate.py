@@ -45,10 +45,11 @@ def is_held_out_variant(fault_params: dict[str, Any] | None) -> bool:
 
 
 def held_out_implementations() -> frozenset[str]:
-    """The fault names of the second implementations (:data:`rapt.sim.faults.ALT_FAULTS`)."""
-    from rapt.sim.faults import ALT_FAULTS
+    """The fault names of the simulator's second implementations
+    (:data:`rapt.diagnose.taxonomy.SIM_ALTERNATIVE_TO_CAUSE`)."""
+    from rapt.diagnose.taxonomy import SIM_ALTERNATIVE_TO_CAUSE
 
-    return frozenset(ALT_FAULTS)
+    return frozenset(SIM_ALTERNATIVE_TO_CAUSE)
 
 
 def is_held_out_implementation(row: dict[str, Any] | None) -> bool:

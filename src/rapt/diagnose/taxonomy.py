@@ -53,14 +53,7 @@ _DEFAULT = [
 
 DEFAULT_TAXONOMY: list[Cause] = [Cause(i + 1, *row) for i, row in enumerate(_DEFAULT)]
 
-SIM_FAULT_TO_CAUSE = {
-    "friction": "terrain_contact", "push": "external_push", "payload": "payload_mismatch",
-    "sensor_noise": "sensor_noise", "sensor_bias": "sensor_bias", "frozen_sensor": "frozen_sensor",
-    "obs_scaling": "sensor_scaling", "obs_swap": "swapped_channels", "imu_frame": "imu_frame",
-    "action_latency": "action_latency", "obs_latency": "observation_latency",
-    "gain": "actuator_gain_loss", "motor_failure": "motor_failure",
-    "motor_dynamics": "actuator_dynamics", "init_state": "initialisation_error",
-    # second implementations (rapt.sim.faults.alternative): the cause of their category
+SIM_ALTERNATIVE_TO_CAUSE = {
     "push_arm": "external_push", "payload_arm": "payload_mismatch",
     "friction_sole": "terrain_contact", "gain_torque_limit": "actuator_gain_loss",
     "motor_locked": "motor_failure", "motor_deadband": "actuator_dynamics",
@@ -68,6 +61,17 @@ SIM_FAULT_TO_CAUSE = {
     "sensor_noise_spikes": "sensor_noise", "sensor_bias_imu": "sensor_bias",
     "frozen_sensor_zero": "frozen_sensor", "obs_swap_policy": "swapped_channels",
     "init_state_arms": "initialisation_error",
+}
+"""The simulator's second fault implementations (``rapt.sim.faults.ALT_FAULTS``; a test keeps the
+two equal) -> the cause of their category. A diagnosis model never trains on them."""
+SIM_FAULT_TO_CAUSE = {
+    "friction": "terrain_contact", "push": "external_push", "payload": "payload_mismatch",
+    "sensor_noise": "sensor_noise", "sensor_bias": "sensor_bias", "frozen_sensor": "frozen_sensor",
+    "obs_scaling": "sensor_scaling", "obs_swap": "swapped_channels", "imu_frame": "imu_frame",
+    "action_latency": "action_latency", "obs_latency": "observation_latency",
+    "gain": "actuator_gain_loss", "motor_failure": "motor_failure",
+    "motor_dynamics": "actuator_dynamics", "init_state": "initialisation_error",
+    **SIM_ALTERNATIVE_TO_CAUSE,
     # the synthetic oscillators of rapt.data.synthetic
     "bias": "sensor_bias", "freeze": "frozen_sensor", "scale": "sensor_scaling",
 }
