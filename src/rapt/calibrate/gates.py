@@ -473,6 +473,15 @@ def conflict_report(obs: np.ndarray, envelope: tuple[np.ndarray, np.ndarray],
             for i in np.flatnonzero(conflict)]  # fmt: skip
 
 
+def envelope_conflicts(obs: np.ndarray, envelope: tuple[np.ndarray, np.ndarray] | None,
+                       cfg: GateConfig, dim_names: list[str]) -> tuple[np.ndarray, list[dict[str, Any]]]:  # fmt: skip
+    """The declared channels the nominal ``obs`` pass: the (D,) mask whose bounds are to cover
+    the data too (empty with ``declared_conflict="keep"``), and the report's list of every one."""
+    passed = declared_conflicts(obs, envelope, cfg.declared_margin)
+    report = conflict_report(obs, envelope, passed, dim_names) if passed.any() else []
+    return (passed if cfg.declared_conflict == "observe" else np.zeros_like(passed)), report
+
+
 def conflict_note(conflicts: list[dict[str, Any]], cfg: GateConfig) -> str | None:
     """The report's sentence on channels where the nominal data passed the declared envelope."""
     if not conflicts:
@@ -522,13 +531,9 @@ def fit_calibration(
     mean = scores.mean(axis=1)
     g_tau, g_sigma, g_base = float(mean.max()), float(mean.std()), float(np.median(mean))
     eps = 1e-6
-    conflict = (declared_conflicts(obs, envelope, cfg.declared_margin)
-                if cfg.declared_conflict == "observe" else np.zeros(len(dim_names), bool))
+    conflict, conflicts = envelope_conflicts(obs, envelope, cfg, list(dim_names))
     range_lo, range_hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope,
                                       cfg.declared_margin, conflict)  # fmt: skip
-    conflicts = (conflict_report(obs, envelope, declared_conflicts(obs, envelope,
-                                                                   cfg.declared_margin),
-                                 list(dim_names)) if envelope is not None else [])  # fmt: skip
     calib = Calibration(
         config=cfg,
         dim_names=list(dim_names),

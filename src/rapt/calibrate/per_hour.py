@@ -43,9 +43,8 @@ from rapt.calibrate.gates import (
     Trace,
     _scored_steps,
     conflict_note,
-    conflict_report,
-    declared_conflicts,
     declared_mask,
+    envelope_conflicts,
     range_bounds,
 )
 from rapt.calibrate.report import CalibrationReport, TailCheck
@@ -96,9 +95,7 @@ def fit_per_hour(
             f"(e.g. {fallbacks[0]}: {fits[dim_names.index(fallbacks[0])].fallback})"
         )
     declared = declared_mask(envelope, d)
-    passed = declared_conflicts(obs, envelope, cfg.declared_margin)
-    conflicts = conflict_report(obs, envelope, passed, list(dim_names)) if passed.any() else []
-    conflict = passed if cfg.declared_conflict == "observe" else np.zeros(d, bool)
+    conflict, conflicts = envelope_conflicts(obs, envelope, cfg, list(dim_names))
     lo, hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope, cfg.declared_margin,
                           conflict)  # fmt: skip
     declared &= ~conflict  # the data set these bounds too: observed ranges from here on

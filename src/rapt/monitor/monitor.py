@@ -342,7 +342,8 @@ class Monitor:
         try:
             v = self._batch.step(obs, None if action is None else action)
             stale = None if self._guard is None else self._guard.step(obs, timestamp)
-            stale = stale or self._late(obs)
+            if self._latency is not None:  # fed every step: its history must be whole
+                stale = stale or self._late(obs)
         except Exception as exc:  # the control loop must never see an exception
             return self._error_verdict(t, exc)
         if stale is not None and v.reason[0] is None:
@@ -366,8 +367,6 @@ class Monitor:
 
     def _late(self, obs) -> str | None:
         """The data-quality reason when this reading reveals observation latency, else None."""
-        if self._latency is None:
-            return None
         added = self._latency.observe(np.asarray(obs, np.float64).reshape(-1))
         if not added:
             return None
@@ -392,7 +391,8 @@ class Monitor:
         if self._guard is not None or self._latency is not None:
             try:
                 stale = None if self._guard is None else self._guard.step(obs, timestamp)
-                stale = stale or self._late(obs)
+                if self._latency is not None:
+                    stale = stale or self._late(obs)
             except Exception as exc:  # the control loop must never see an exception
                 return self._error_verdict(t, exc)
             alarm = alarm or stale is not None
