@@ -15,7 +15,10 @@ the response by cause). ``substitute_estimate`` and ``auto_estimate`` are ``subs
 keep the estimate's gravity-direction error against the ground truth on the steps the IMU was
 substituted. ``compensate``, ``compensate_first_order`` and ``stand_compensate``
 (:data:`LATENCY_RESPONSES`) bring late readings to the present for the policy
-(:mod:`rapt.monitor.latency`). Faulted walk ``i`` of category ``k`` (its place in :data:`SENSOR_FAULTS`, else in
+(:mod:`rapt.monitor.latency`). With ``--channel-mask`` the monitor is trained with channel
+masking, and substitution marks the substituted channels missing (cross-channel
+reconstruction); a response ending in ``_openloop`` feeds that monitor its own prediction
+instead (``SubstitutionConfig(reconstruct=False)``). Faulted walk ``i`` of category ``k`` (its place in :data:`SENSOR_FAULTS`, else in
 ``--faults``) has the seed ``episode_seed(--seed, k * 1000 + i)``, nominal walk ``i`` ``episode_seed(--nominal-seed, i)``.
 Per walk the JSON keeps the fall step, the first alarm, the first substitution, the escalation,
 the substituted channels and the fault parameters, so a category that is not helped can be read
@@ -73,9 +76,12 @@ def _worker(ckpt: str, responses: tuple[str, ...]):
     for r in responses:
         if r == "none":
             continue
-        kw = {"response": r.removesuffix("_estimate")}
-        if r.endswith("_estimate"):  # substitution by source: the IMU from the kinematics
+        base = r.removesuffix("_openloop")
+        kw = {"response": base.removesuffix("_estimate")}
+        if base.endswith("_estimate"):  # substitution by source: the IMU from the kinematics
             kw["estimate"] = True
+        if r.endswith("_openloop"):  # a channel-mask monitor fed its own prediction instead
+            kw["substitution"] = SubstitutionConfig(reconstruct=False)
         if r == "substitute_joints":  # the IMU left alone: only joint encoders are substituted
             kw = {"response": "substitute",
                   "substitution": SubstitutionConfig(roles=("joint_pos", "joint_vel"))}
@@ -218,6 +224,8 @@ def main() -> None:
     ap.add_argument("--out", default="runs/inloop")
     ap.add_argument("--train-nominal", type=int, default=140)
     ap.add_argument("--train-seed", type=int, default=4813)
+    ap.add_argument("--channel-mask", action="store_true",
+                    help="train the monitor with channel masking (cross-channel reconstruction)")
     ap.add_argument("--faults", default=",".join(SENSOR_FAULTS))
     ap.add_argument("--per-fault", type=int, default=20)
     ap.add_argument("--nominal", type=int, default=20)
@@ -233,7 +241,8 @@ def main() -> None:
     if ckpt is None:
         from monitor_in_loop_train import train_monitor
 
-        ckpt = str(train_monitor(out, a.train_nominal, a.train_seed, a.seconds))
+        ckpt = str(train_monitor(out, a.train_nominal, a.train_seed, a.seconds,
+                                 channel_mask=a.channel_mask))  # fmt: skip
     from rapt.sim.collect import episode_seed
 
     responses = tuple(a.responses.split(","))

@@ -6,10 +6,12 @@ from pathlib import Path
 
 
 def train_monitor(out: Path, episodes: int = 140, seed: int = 4813, seconds: float = 20.0,
-                  workers: int = 1) -> Path:
+                  workers: int = 1, channel_mask: bool = False) -> Path:
     """Collect ``episodes`` nominal walks (base ``seed``), train a ``cpu``-preset forward-dynamics
     model on half (10 % validation), calibrate on the other 40 % with warm-up 5, 3-of-5
-    persistence and latching; returns the checkpoint directory ``out/checkpoint``.
+    persistence and latching; returns the checkpoint directory ``out/checkpoint``. With
+    ``channel_mask`` the model is trained with channel groups hidden at random (the
+    cross-channel reconstruction of ``ModelConfig.channel_mask``), everything else the same.
 
     Each stage is reused from ``out`` when present: the walks (``nominal_*.npz``), the trained
     model (``out/model``), so recalibrating is cheap.
@@ -36,7 +38,8 @@ def train_monitor(out: Path, episodes: int = 140, seed: int = 4813, seconds: flo
     if (out / "model").exists():
         ckpt = Checkpoint.load(out / "model")
     else:
-        model = preset("cpu", nominal.obs_dim, nominal.action_dim, objective="forward_dynamics")
+        model = preset("cpu", nominal.obs_dim, nominal.action_dim, objective="forward_dynamics",
+                       channel_mask=channel_mask)  # fmt: skip
         ckpt = train_model(split.train, split.val, model,
                            TrainConfig(max_updates=2000, eval_every=100, patience=6, threads=1),
                            out_dir=out / "train")  # fmt: skip

@@ -62,6 +62,17 @@ class Checkpoint:
             channels.check_names(self.dim_names, where="checkpoint")
         return replace(self, channels=channels)
 
+    def scoring_view(self) -> Checkpoint:
+        """This checkpoint with a ``channel_mask`` model reduced to the plain model it is when no
+        channel is missing (:func:`rapt.model.config.scoring_view`): what the fused, ONNX, torch
+        and saliency backends run. Itself for a model without masking."""
+        if not self.model.channel_mask:
+            return self
+        from rapt.model.config import scoring_view
+
+        model, weights = scoring_view(self.model, self.weights)
+        return replace(self, model=model, weights=weights)
+
     def __post_init__(self) -> None:
         if self.calibration is not None and not isinstance(self.calibration, Calibration):
             self.calibration = Calibration.from_dict(self.calibration)  # the dict of the file

@@ -73,6 +73,43 @@ def test_frozen_imu_is_substituted_and_the_walk_survives(walker, staleness):
     assert guard.escalation_step is None and guard.steps_substituted.sum() > 190
 
 
+class _MaskedOracle(_Oracle):
+    """The oracle as a monitor trained with channel masking: it records what it is told is
+    missing."""
+
+    channel_mask = True
+
+    def reset(self):
+        super().reset()
+        self.missing: list[np.ndarray | None] = []
+
+    def step(self, obs, action, missing=None):
+        self.missing.append(None if missing is None else np.array(missing))
+        return super().step(obs, action)
+
+
+@pytest.mark.parametrize("reconstruct", [True, False])
+def test_a_channel_mask_monitor_is_told_which_channels_are_its_own_prediction(walker, staleness,
+                                                                              reconstruct):  # fmt: skip
+    """Cross-channel reconstruction: on every substituted step the monitor is told exactly the
+    channels substituted from its prediction; with ``reconstruct=False`` it is told nothing."""
+    from rapt.monitor.substitute import SubstitutionConfig
+
+    oracle = _MaskedOracle(walker, staleness)
+    guard = MonitorInTheLoop(oracle, walker, response="substitute",
+                             substitution=SubstitutionConfig(reconstruct=reconstruct))  # fmt: skip
+    walker.run(7702, 3.0, fault="frozen_sensor", onset=100, on_step=guard)
+    subst = guard.steps_substituted
+    told = [m for m in oracle.missing if m is not None]
+    if not reconstruct:
+        assert subst.sum() > 40 and not told
+        return
+    assert len(told) == subst.sum() > 40
+    imu = [guard.sub.dim_names.index(n) for n in ("base_ang_vel_x", "proj_grav_z")]
+    assert all(m[imu].all() and not m[9:].any() for m in told)  # the IMU, nothing else
+    assert all(oracle.missing[t] is None for t in np.flatnonzero(~subst))
+
+
 def test_stand_and_stop_need_no_prediction(walker):
     """The responses that do not substitute work with any monitor (no predict_next needed)."""
 

@@ -40,6 +40,10 @@ def train(
                                "chosen on validation, docs/core.md), cpu, small, tiny, micro or "
                                "paper."),
     objective: Objective = typer.Option(Objective.reconstruction, help="What the model predicts."),
+    channel_mask: bool = typer.Option(False, "--channel-mask", help="Train with random channel "
+                                      "groups hidden (a mask indicator input), so that a "
+                                      "substituted sensor is predicted from the other channels "
+                                      "(cross-channel reconstruction, docs/monitor.md)."),
     max_updates: int = typer.Option(2000, help="Upper bound on optimiser updates."),
     batch_size: int = typer.Option(32, help="Windows per update."),
     window: int = typer.Option(64, help="Steps per training window (after burn-in)."),
@@ -71,6 +75,10 @@ def train(
                          schema_file, roles, urdf, joint_offsets, gyro_range, action_clip)  # fmt: skip
     cfg = TrainConfig(max_updates=max_updates, batch_size=batch_size, window=window, lr=lr, seed=seed,
                       device=device, threads=threads)
+    if channel_mask and (declared is not None or schema is not None):  # groups hidden together
+        from dataclasses import replace
+
+        eps = replace(eps, channels=declared if declared is not None else schema)
     split = split_episodes(eps, (1 - cfg.val_fraction - cfg.calib_fraction, cfg.val_fraction,
                                  cfg.calib_fraction), seed=seed)
     auto = preset == "auto"
@@ -79,7 +87,8 @@ def train(
 
         raise ConfigError("--resume continues one model's training; with --preset auto several "
                           "candidates train: name the preset the first run chose (rapt info OUT)")
-    model = None if auto else make_preset(preset, eps.obs_dim, eps.action_dim, objective=objective.value)
+    model = None if auto else make_preset(preset, eps.obs_dim, eps.action_dim,
+                                          objective=objective.value, channel_mask=channel_mask)
     size = "sized to the data" if model is None else f"{parameter_count(model):,} parameters"
     console.print(f"{len(eps)} nominal episodes ({eps.n_steps} steps): train {len(split.train)}, "
                   f"val {len(split.val)}, calib {len(split.calib)}; preset {preset} "
@@ -92,7 +101,8 @@ def train(
         from rapt.train.capacity import train_auto
 
         ckpt = train_auto(split.train, split.val, objective.value, cfg, out_dir=out, on_candidate=(
-            lambda name, n: console.print(f"auto: training candidate {name} ({n:,} parameters)")))
+            lambda name, n: console.print(f"auto: training candidate {name} ({n:,} parameters)")),
+            channel_mask=channel_mask)
     else:
         ckpt = train_model(split.train, split.val, model, cfg, out_dir=out, resume=resume)
     if schema is not None:

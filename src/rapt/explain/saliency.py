@@ -158,10 +158,12 @@ def _smooth(x: np.ndarray, width: int) -> np.ndarray:
 
 
 def load_torch_model(ckpt: Checkpoint):
-    """The checkpoint's network as a float64 torch module in eval mode."""
+    """The checkpoint's network as a float64 torch module in eval mode (a channel-mask model as
+    its scoring view: nothing is missing in the episode explained)."""
     torch = require("torch", extra="train", purpose="saliency (rapt explain)")
     from rapt.model.network import RaptNet
 
+    ckpt = ckpt.scoring_view()
     net = RaptNet(ckpt.model)
     state = {k: torch.from_numpy(np.asarray(v)) for k, v in ckpt.weights.items()}
     net.load_state_dict(state)

@@ -149,10 +149,13 @@ def _gaussian(g: _Graph, head: spec.GaussianHead, out: str) -> tuple[str, str]:
 
 
 def export_onnx(ckpt: Checkpoint, path: str | os.PathLike) -> Path:
-    """Write ``ckpt`` as a self-contained ONNX model at ``path`` (atomic)."""
+    """Write ``ckpt`` as a self-contained ONNX model at ``path`` (atomic). A channel-mask model is
+    exported as its scoring view (:meth:`Checkpoint.scoring_view`): the graph scores, and takes
+    no mask."""
     onnx = require("onnx", extra="dev", purpose="ONNX export")
     from onnx import TensorProto, helper, numpy_helper
 
+    ckpt = ckpt.scoring_view()
     cfg = ckpt.model
     g = _Graph(helper, numpy_helper)
     mean, std = ckpt.obs_norm.mean.astype(np.float32), ckpt.obs_norm.std.astype(np.float32)

@@ -40,6 +40,13 @@ class ModelConfig:
     """Soft lower clamp of the predicted log-variance (normalised units)."""
     logvar_max: float = 4.0
     """Soft upper clamp of the predicted log-variance."""
+    channel_mask: bool = False
+    """Channel masking (cross-channel reconstruction): the input gains a mask indicator per
+    observation dimension, and training hides random channel groups (``TrainConfig.mask_prob``,
+    :mod:`rapt.train.masking`), so that a channel marked missing, fed the monitor's own
+    prediction, is corrected from the other channels instead of drifting with its own past.
+    With nothing missing the indicator is zero and the model is an ordinary one
+    (:func:`scoring_view`): every backend scores it."""
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
@@ -64,7 +71,13 @@ class ModelConfig:
 
     @property
     def input_dim(self) -> int:
-        """Width of the network input x_t: normalised obs, plus normalised action for dynamics."""
+        """Width of the network input x_t: normalised obs, plus normalised action for dynamics,
+        plus the mask indicator (one per observation dimension) with ``channel_mask``."""
+        return self.scored_input_dim + (self.obs_dim if self.channel_mask else 0)
+
+    @property
+    def scored_input_dim(self) -> int:
+        """Width of the input without the mask indicator (what scoring feeds)."""
         return self.obs_dim + (self.action_dim if self.objective == "forward_dynamics" else 0)
 
     def to_dict(self) -> dict[str, Any]:
@@ -119,6 +132,18 @@ def preset(name: str, obs_dim: int, action_dim: int = 0, **overrides: Any) -> Mo
     if name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}, {AUTO}")
     return ModelConfig(obs_dim=obs_dim, action_dim=action_dim, **{**PRESETS[name], **overrides})
+
+
+def scoring_view(cfg: ModelConfig, weights: dict[str, Any]) -> tuple[ModelConfig, dict[str, Any]]:
+    """The plain model a ``channel_mask`` model is when no channel is missing: the mask
+    indicator's input columns are dropped (they multiply zeros), so the numpy, fused, ONNX and
+    torch backends score it unchanged. A model without ``channel_mask`` comes back as it is."""
+    if not cfg.channel_mask:
+        return cfg, weights
+    plain = ModelConfig.from_dict({**cfg.to_dict(), "channel_mask": False})
+    w = dict(weights)
+    w["inp.weight"] = w["inp.weight"][:, : cfg.scored_input_dim]
+    return plain, w
 
 
 def parameter_count(cfg: ModelConfig) -> int:

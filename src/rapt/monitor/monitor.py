@@ -117,12 +117,17 @@ class BatchMonitor:
             reasons[i] = f"{what} has {kind} in {len(j)} dimension(s), first index {int(j[0])}"
         return arr, bad, reasons
 
-    def step(self, obs, actions=None, reset: np.ndarray | None = None) -> BatchVerdict:
-        """Score one step of every stream. obs: (N, D) physical units, actions: (N, A)."""
-        with np.errstate(all="ignore"):  # overflow in bad input is flagged, not warned about
-            return self._step(obs, actions, reset)
+    def step(self, obs, actions=None, reset: np.ndarray | None = None,
+             missing: np.ndarray | None = None) -> BatchVerdict:  # fmt: skip
+        """Score one step of every stream. obs: (N, D) physical units, actions: (N, A).
 
-    def _step(self, obs, actions, reset) -> BatchVerdict:
+        ``missing`` (N, D) or (D,) bool, for a model trained with channel masking
+        (``Scorer.channel_mask``): channels whose value is a stand-in at this step (a
+        substituted sensor fed the prediction); they are scored as given. A ConfigError for any other model."""
+        with np.errstate(all="ignore"):  # overflow in bad input is flagged, not warned about
+            return self._step(obs, actions, reset, missing)
+
+    def _step(self, obs, actions, reset, missing=None) -> BatchVerdict:
         if reset is not None:
             self.reset(reset)
         obs, bad, reasons = self._check(obs, self._dims, "obs")
@@ -141,7 +146,7 @@ class BatchMonitor:
             if act is not None:
                 act = np.where(bad[:, None], self._safe_act, act)
         t_before = self.state.t.copy()
-        scores, valid, finite = self.scorer.step(obs, act, self.state, active=~bad)
+        scores, valid, finite = self.scorer.step(obs, act, self.state, active=~bad, missing=missing)
         overflow = ~finite & ~bad
         if overflow.any():
             for i in np.flatnonzero(overflow):
@@ -263,6 +268,11 @@ class Monitor:
                    check_latency)  # fmt: skip
 
     @property
+    def channel_mask(self) -> bool:
+        """The model was trained with channel masking: :meth:`step` takes ``missing`` channels."""
+        return bool(getattr(self._batch.scorer, "channel_mask", False))
+
+    @property
     def latency_lag(self) -> int | None:
         """Control steps the input is late by, from replayed readings (``check_latency``; None
         when off)."""
@@ -326,12 +336,24 @@ class Monitor:
             mu, lv, has = b.state.pred_mu[0], b.state.pred_lv[0], bool(b.state.has_pred[0])
         return (mu, lv)[which] if has else None
 
-    def step(self, obs, action=None, timestamp: float | None = None) -> Verdict:
+    def step(self, obs, action=None, timestamp: float | None = None,
+             missing: np.ndarray | None = None) -> Verdict:  # fmt: skip
         """Score one observation (D,) with the action (A,) taken after it (dynamics objective).
 
-        ``timestamp`` (seconds) is only used by the staleness check.
+        ``timestamp`` (seconds) is only used by the staleness check. ``missing`` (D,) bool, for
+        a model trained with channel masking (:attr:`channel_mask`): channels whose value is a
+        stand-in at this step, such as a sensor substituted by the monitor's own prediction; the
+        model, told so, corrects them from the other channels (cross-channel reconstruction)
+        instead of rolling the stand-in on.
+        Such a step runs on the numpy path whatever the backend (the state is shared).
         """
-        if self._fused is not None:  # good input: one kernel call; anything else: checked path
+        if missing is not None and not np.any(missing):
+            missing = None
+        if missing is not None and not self.channel_mask:
+            return self._error_verdict(int(self._batch.state.t[0]), ConfigError(
+                "missing channels need a model trained with channel masking (rapt train "
+                "--channel-mask); this monitor's model reads every channel"))  # fmt: skip
+        if self._fused is not None and missing is None:  # good input: one kernel call; anything else: checked path
             try:
                 fast = self._fused.step(obs, action)
             except Exception:  # noqa: BLE001 - nothing was committed: the checked step decides
@@ -340,7 +362,8 @@ class Monitor:
                 return self._fast_verdict(fast, obs, timestamp)
         t = int(self._batch.state.t[0])
         try:
-            v = self._batch.step(obs, None if action is None else action)
+            v = self._batch.step(obs, None if action is None else action,
+                                 missing=None if missing is None else np.asarray(missing, bool)[None])
             stale = None if self._guard is None else self._guard.step(obs, timestamp)
             if self._latency is not None:  # fed every step: its history must be whole
                 stale = stale or self._late(obs)

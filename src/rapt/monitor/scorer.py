@@ -24,7 +24,7 @@ import numpy as np
 
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
-from rapt.errors import DataError
+from rapt.errors import ConfigError, DataError
 from rapt.model.gaussian import gaussian_nll
 from rapt.monitor.runtime import NumpyNet
 
@@ -89,8 +89,12 @@ class ScoringBackend(Protocol):
 
     def init_state(self, batch: int) -> ScorerState: ...
 
+    channel_mask: bool
+    """The model was trained with channel masking: :meth:`step` takes ``missing`` channels."""
+
     def step(self, obs: np.ndarray, actions: np.ndarray | None, state: ScorerState,
-             active: np.ndarray | None = None) -> StepScores: ...  # fmt: skip
+             active: np.ndarray | None = None,
+             missing: np.ndarray | None = None) -> StepScores: ...  # fmt: skip
 
     def score_episodes(self, episodes: Episodes, batch_size: int = 256) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]: ...  # noqa: E501
 
@@ -102,6 +106,7 @@ class _NllScorer:
 
     runtime = ""
     weights: dict[str, np.ndarray] | None = None
+    channel_mask = False
 
     def __init__(self, cfg: ModelConfig, dim_names, action_names, mean, std, a_mean, a_std) -> None:
         self.cfg = cfg
@@ -113,9 +118,19 @@ class _NllScorer:
         self.a_mean = None if a_mean is None else np.asarray(a_mean, np.float32)
         self.a_std = None if a_std is None else np.asarray(a_std, np.float32)
 
-    def predict(self, obs: np.ndarray, z: np.ndarray, actions: np.ndarray | None, h: np.ndarray):
-        """Network step: normalised (mu, log_var) and the next state. ``z`` is ``obs`` normalised."""
+    def predict(self, obs: np.ndarray, z: np.ndarray, actions: np.ndarray | None, h: np.ndarray,
+                missing: np.ndarray | None = None):  # fmt: skip
+        """Network step: normalised (mu, log_var) and the next state. ``z`` is ``obs`` normalised;
+        ``missing`` (B, D) bool marks channels the network is not to read (``channel_mask``)."""
         raise NotImplementedError
+
+    def _no_mask(self, missing: np.ndarray | None) -> None:
+        if missing is not None and np.any(missing):
+            raise ConfigError(
+                "missing channels need a model trained with channel masking "
+                "(ModelConfig.channel_mask, 'rapt train --channel-mask') on the numpy runtime; "
+                f"this one ({self.runtime}) scores every channel it is given"
+            )
 
     @property
     def obs_dim(self) -> int:
@@ -137,15 +152,19 @@ class _NllScorer:
         actions: np.ndarray | None,
         state: ScorerState,
         active: np.ndarray | None = None,
+        missing: np.ndarray | None = None,
     ) -> StepScores:
         """Score one step of B streams; updates ``state`` in place where ``active``.
 
         obs: (B, D) physical units; actions: (B, A) or None. Streams not ``active`` (bad input)
         keep their state, and so do streams whose network step overflowed (``finite`` False).
+        ``missing`` (B, D) or (D,) bool, for a ``channel_mask`` model: channels whose value is a
+        stand-in at this step (a substituted sensor fed the prediction): the indicator tells the
+        network, which corrects them from the other channels; they are scored as given.
         Returns :class:`StepScores`: scores (B, D) float32, valid (B,) bool, finite (B,) bool.
         """
         z = (obs - self.mean) / self.std
-        mu, lv, h = self.predict(obs, z, actions, state.h)
+        mu, lv, h = self.predict(obs, z, actions, state.h, missing)
         if self.dynamics:
             valid = state.has_pred.copy()
             scores = gaussian_nll(z, state.pred_mu, state.pred_lv)
@@ -231,13 +250,28 @@ class Scorer(_NllScorer):
                          ckpt.obs_norm.std, None if act is None else act.mean,
                          None if act is None else act.std)  # fmt: skip
         self.ckpt = ckpt
-        self.weights = ckpt.weights
-        self.net = NumpyNet(ckpt.model, ckpt.weights)
+        # a channel-mask model scores as its plain view (what the fused kernel packs, too); the
+        # whole network, mask indicator included, steps only when a channel is missing
+        view = ckpt.scoring_view()
+        self.cfg, self.weights = view.model, view.weights
+        self.net = NumpyNet(view.model, view.weights)
+        self.channel_mask = ckpt.model.channel_mask
+        self._masked_net = NumpyNet(ckpt.model, ckpt.weights) if self.channel_mask else None
 
-    def predict(self, obs: np.ndarray, z: np.ndarray, actions: np.ndarray | None, h: np.ndarray):
-        """Network step: normalised (mu, log_var) and the next state. ``z`` is ``obs`` normalised."""
+    def predict(self, obs: np.ndarray, z: np.ndarray, actions: np.ndarray | None, h: np.ndarray,
+                missing: np.ndarray | None = None):  # fmt: skip
+        """Network step: normalised (mu, log_var) and the next state. ``z`` is ``obs`` normalised;
+        ``missing`` (B, D) bool: channels whose value is a stand-in (the monitor's own
+        prediction), told to the network by the indicator."""
+        if missing is not None and not self.channel_mask:
+            self._no_mask(missing)
+        masked = missing is not None and bool(np.any(missing))
         if self.dynamics:
             z = np.concatenate([z, (actions - self.a_mean) / self.a_std], axis=1)
+        if masked:
+            m = np.broadcast_to(np.asarray(missing, bool), obs.shape).astype(np.float32)
+            z = np.concatenate([z, m], axis=1)
+            return self._masked_net.step(z.astype(np.float32), h)  # type: ignore[union-attr]
         return self.net.step(z.astype(np.float32), h)
 
 
@@ -263,7 +297,8 @@ class OnnxScorer(_NllScorer):
         self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         self._two_log_std = 2 * np.log(self.std)
 
-    def predict(self, obs, z, actions, h):  # the graph normalises inside: it takes raw obs
+    def predict(self, obs, z, actions, h, missing=None):  # the graph normalises inside: raw obs
+        self._no_mask(missing)
         feeds = {"obs": np.ascontiguousarray(obs, np.float32), "h_in": np.ascontiguousarray(h, np.float32)}
         if self.dynamics:
             feeds["action"] = np.ascontiguousarray(actions, np.float32)

@@ -99,6 +99,11 @@ class SubstitutionConfig:
     gates name. Off by default: a wrong IMU makes the policy move its joints unexpectedly, and
     replacing those by the open-loop prediction fells the robot (the closed-loop benchmark);
     frozen channels and readings outside the envelope are still taken."""
+    reconstruct: bool = True
+    """With a monitor trained with channel masking (``Monitor.channel_mask``): the channels
+    substituted from the prediction enter the model as missing, so it predicts them from the
+    other channels (cross-channel reconstruction) instead of rolling its own prediction open
+    loop. No effect on other monitors."""
     settle_s: float = 0.2
     """Channels the model gates name are taken during this long after a substitution starts;
     later only frozen channels and readings outside the envelope are added: with some inputs
@@ -154,7 +159,8 @@ class ChannelSubstitution:
     """Which channels are replaced by the prediction, per step of one stream.
 
     Use: ``sub.reset()`` per episode; per step ``o = sub.begin(raw, mu, sigma)`` before the policy,
-    then ``sub.observe(verdict)`` after ``monitor.step(o, action)``.
+    then ``sub.observe(verdict)`` after ``monitor.step(o, action)`` (with a channel-mask monitor,
+    ``monitor.step(o, action, missing=sub.predicted)``: cross-channel reconstruction).
 
     Args:
         schema: the channels (roles, joints, declared envelope).
@@ -369,6 +375,12 @@ class ChannelSubstitution:
             self.steps_substituted += 1
             self.ever |= act
         return self.out
+
+    @property
+    def predicted(self) -> np.ndarray:
+        """(D,) bool: channels substituted at the last :meth:`begin` from the prediction (not
+        from the estimate): what a channel-mask model is told is missing."""
+        return self.active & ~self.from_estimate
 
     @property
     def substituted(self) -> tuple[str, ...]:

@@ -37,6 +37,7 @@ class TorchBatchMonitor:
 
     def __init__(self, ckpt: Checkpoint, num_envs: int, device: str | torch.device = "cpu") -> None:
         cal = ckpt.require_calibration()
+        ckpt = ckpt.scoring_view()  # a channel-mask model with nothing missing
         self.device = torch.device(device)
         self.num_envs = num_envs
         cfg = ckpt.model

@@ -15,6 +15,9 @@ Responses:
   ``fallback`` (default ``stand``; an ongoing substitution continues under it). With
   ``estimate=True`` the IMU channels (gyro, gravity) come from the kinematic orientation estimate
   (:mod:`rapt.monitor.orientation`) instead of the prediction; the joints keep the prediction.
+  With a monitor trained with channel masking (``rapt train --channel-mask``), the channels
+  substituted from the prediction enter the model as missing, so it predicts them from the
+  healthy channels rather than open loop (``SubstitutionConfig.reconstruct``).
 * ``auto``: the response by cause: 0.5 s after the first alarm (substituting meanwhile) the
   physical consistency checks of the log so far pick a cause, and the
   :class:`~rapt.monitor.substitute.ResponsePolicy` table its response (sensor -> ``substitute``,
@@ -128,6 +131,8 @@ class MonitorInTheLoop:
                                                         estimate=estimate or None)  # fmt: skip
             d = len(monitor.dim_names)
             self._mu, self._sd = np.zeros(d, np.float32), np.zeros(d, np.float32)
+        self._reconstruct = (self.sub is not None and self.sub.config.reconstruct
+                             and getattr(monitor, "channel_mask", False))  # fmt: skip
         # a frozen channel is sensor evidence on its own: substitute it before any alarm
         self._sensor_mode = "substitute" if response == "substitute" else self.policy.response("sensor")
         self.name_within = int(round(name_within_s / CONTROL_DT))
@@ -194,7 +199,11 @@ class MonitorInTheLoop:
         if self.response == "auto":
             self._log_obs.append(info.obs)
             self._log_act.append(np.asarray(action, np.float32))
-        v = self.monitor.step(obs, np.asarray(action, np.float32))
+        kw = {}
+        if (self._reconstruct and self.sub is not None and self._sub_on and not late
+                and self.sub.active.any()):  # cross-channel reconstruction
+            kw["missing"] = self.sub.predicted
+        v = self.monitor.step(obs, np.asarray(action, np.float32), **kw)
         if v.is_anomaly and self.alarm_step is None:
             self.alarm_step, self.verdict = info.t, v
             if self.mode is None:

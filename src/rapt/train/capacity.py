@@ -70,12 +70,14 @@ def train_auto(
     out_dir: str | Path | None = None,
     progress: bool = True,
     on_candidate=None,
+    channel_mask: bool = False,
 ) -> Checkpoint:
     """Train the ``auto`` candidates and return the checkpoint with the lowest validation NLL.
 
     ``on_candidate(name, n_parameters)`` is called before each candidate trains (the CLI prints
     it). ``out_dir``'s resumable state is kept for the last candidate only, so ``--resume`` is not
-    offered with ``auto``.
+    offered with ``auto``. ``channel_mask``: every candidate is trained with channel masking
+    (``ModelConfig.channel_mask``).
     """
     from rapt.train.trainer import train_model
 
@@ -84,7 +86,8 @@ def train_auto(
     cfg, changed = small_data_config(cfg, train)
     tried, best = [], None
     for name in candidates(steps, train.obs_dim, train.action_dim, objective):
-        model = preset(name, train.obs_dim, train.action_dim, objective=objective)
+        model = preset(name, train.obs_dim, train.action_dim, objective=objective,
+                       channel_mask=channel_mask)  # fmt: skip
         n = parameter_count(model)
         if on_candidate is not None:
             on_candidate(name, n)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -39,6 +40,13 @@ class TrainConfig:
     input_dropout: float = 0.0
     """Probability of zeroing each normalised input value during training (inverted dropout on
     the input; the network itself has no dropout layers, so the deployed model is unchanged)."""
+    mask_prob: float = 0.5
+    """With a ``channel_mask`` model: the fraction of training windows in which a channel group
+    is hidden from a random step on (:mod:`rapt.train.masking`); ignored otherwise."""
+    mask_drift: float = 0.05
+    """A hidden channel's input drifts from the truth as a random walk with this step
+    (normalised units per step), standing in for the open-loop prediction it is fed in
+    deployment."""
     eval_every: int = 100
     """Updates between validation passes."""
     patience: int = 5
@@ -68,6 +76,10 @@ class TrainConfig:
             raise ConfigError(f"threads={self.threads}; use 0 (let rapt choose) or a count >= 1")
         if not 0.0 <= self.input_dropout < 1.0:
             raise ConfigError(f"input_dropout={self.input_dropout}; must be in [0, 1), e.g. 0.1")
+        if not (math.isfinite(self.mask_drift) and self.mask_drift >= 0):
+            raise ConfigError(f"mask_drift={self.mask_drift}; must be a finite number >= 0")
+        if not 0.0 <= self.mask_prob <= 1.0:
+            raise ConfigError(f"mask_prob={self.mask_prob}; must be in [0, 1], e.g. 0.5")
         if self.input_noise < 0 or self.weight_decay < 0:
             raise ConfigError(f"input_noise={self.input_noise}, weight_decay={self.weight_decay}; "
                               "must be >= 0")

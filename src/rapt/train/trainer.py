@@ -88,6 +88,14 @@ def _fit_subset(eps: Episodes) -> Episodes:
     return eps.select(np.linspace(0, len(eps) - 1, FIT_EPISODES).round().astype(int))
 
 
+def _with_indicator(data: tuple[torch.Tensor, torch.Tensor, torch.Tensor], model_cfg: ModelConfig):
+    """Evaluation inputs of a ``channel_mask`` model: nothing missing, the indicator zero."""
+    if not model_cfg.channel_mask:
+        return data
+    x, y, m = data
+    return torch.cat([x, x.new_zeros(*x.shape[:2], model_cfg.obs_dim)], dim=-1), y, m
+
+
 def _drop_inputs(x: torch.Tensor, p: float) -> torch.Tensor:
     keep = (torch.rand_like(x) >= p).to(x.dtype)
     return x * keep / (1.0 - p)
@@ -123,7 +131,14 @@ def train_model(
     z, za = _normalised(train, obs_norm, act_norm)
     sampler = WindowSampler(z, za, dynamics, cfg.window, cfg.burn_in, cfg.start_fraction)
     vz, vza = _normalised(val, obs_norm, act_norm)
-    val_data = _padded(WindowSampler(vz, vza, dynamics, cfg.window, cfg.burn_in, 0.0))
+    val_data = _with_indicator(_padded(WindowSampler(vz, vza, dynamics, cfg.window, cfg.burn_in,
+                                                     0.0)), model_cfg)  # fmt: skip
+    masker = None
+    if model_cfg.channel_mask:
+        from rapt.train.masking import ChannelMasker, mask_groups
+
+        masker = ChannelMasker(mask_groups(list(train.dim_names), train.channels),
+                               model_cfg.obs_dim, cfg.mask_prob)  # fmt: skip
 
     device = resolve_device(cfg.device)
     amp = cfg.amp and device.type == "cuda"
@@ -150,6 +165,11 @@ def train_model(
                 x = x + cfg.input_noise * torch.randn_like(x)
             if cfg.input_dropout > 0:
                 x = _drop_inputs(x, cfg.input_dropout)
+            if masker is not None:  # hidden channels drift from the truth, the indicator says which
+                ind = torch.from_numpy(masker.sample(rng, x.shape[0], x.shape[1])).to(device)
+                d = model_cfg.obs_dim
+                drift = torch.cumsum(torch.randn_like(ind) * (cfg.mask_drift * ind), dim=1)
+                x = torch.cat([x[..., :d] + drift, x[..., d:], ind], dim=-1)
             with torch.autocast("cuda", dtype=torch.bfloat16, enabled=amp):
                 mu, lv, _ = net(x)
             nll = gaussian_nll(y, mu.float(), lv.float()).mean(-1)
@@ -179,8 +199,8 @@ def train_model(
     # the training NLL as the validation NLL is taken: best weights, whole episodes, zero state
     net.load_state_dict(best)
     fz, fza = _normalised(_fit_subset(train), obs_norm, act_norm)
-    train_dims = evaluate_nll_per_dim(net, _padded(WindowSampler(fz, fza, dynamics, cfg.window,
-                                                                 cfg.burn_in, 0.0)))
+    train_dims = evaluate_nll_per_dim(net, _with_indicator(_padded(WindowSampler(
+        fz, fza, dynamics, cfg.window, cfg.burn_in, 0.0)), model_cfg))  # fmt: skip
     val_dims = evaluate_nll_per_dim(net, val_data)
     fit = fit_report(float(train_dims.mean()), float(val_dims.mean()), int(sampler.lengths.sum()),
                      train.dt, n_params, int(sampler.lengths.sum()) * train.obs_dim,
