@@ -22,9 +22,13 @@ def test_train_calibrate_evaluate_in_every_format(tmp_path, suffix):
     assert rapt("synth", nominal, "--episodes", 12, "--seconds", 4).returncode == 0
     assert rapt("synth", test, "--episodes", 16, "--seconds", 4, "--faults", "all", "--seed", 5,
                 "--nominal-fraction", 0.5).returncode == 0
+    masked = suffix == ".parquet"  # one format also trains with channel masking
     r = rapt("train", nominal, "--out", ckpt, "--preset", "tiny", "--max-updates", 20,
-             "--objective", "forward_dynamics")
+             "--objective", "forward_dynamics", *(["--channel-mask"] if masked else []))
     assert r.returncode == 0, r.stderr
+    from rapt.checkpoint import Checkpoint
+
+    assert Checkpoint.load(ckpt).model.channel_mask is masked
     r = rapt("calibrate", ckpt, nominal, "--mode", "target_far", "--target-far", 0.1)
     assert r.returncode == 0, r.stderr
     assert "upper bound" in r.stdout
