@@ -73,6 +73,40 @@ def test_frozen_imu_is_substituted_and_the_walk_survives(walker, staleness):
     assert guard.escalation_step is None and guard.steps_substituted.sum() > 190
 
 
+IMU = ("base_ang_vel_x", "base_ang_vel_y", "base_ang_vel_z", "proj_grav_x", "proj_grav_y",
+       "proj_grav_z")
+
+
+class _ImuNamer(_Oracle):
+    """The oracle, except that from 3 steps after the fault's onset every verdict is an alarm
+    naming the IMU (what the monitor does on these walks, docs/monitor.md)."""
+
+    def __init__(self, sim, onset):
+        super().__init__(sim, None)
+        self.onset = onset
+
+    def step(self, obs, action):
+        super().step(obs, action)
+        named = len(self.seen) >= self.onset + 3
+        return SimpleNamespace(is_anomaly=named, triggered=IMU if named else ())
+
+
+@pytest.mark.parametrize("seed", [4, 7, 14])
+def test_a_rotated_imu_is_replaced_by_the_kinematic_estimate_and_the_walk_stays_up(walker, seed):
+    """Substitution by source: walks that fall with the IMU rotated by 18-25 deg stay up when the
+    named IMU comes from the kinematic orientation estimate; the joints keep their readings.
+    (These three seeds stay up with the IMU named 3 or 4 steps after the onset; of the 16 of
+    seeds 0-39 that fall, 14 stay up at 3 steps, 11 at 4 and 8 at 6.)"""
+    plain = walker.run(seed, 6.0, fault="imu_frame", onset=100)
+    assert plain.meta["fault_params"]["angle_deg"] > 15 and 0 <= plain.fall_step
+    guard = MonitorInTheLoop(_ImuNamer(walker, 100), walker, response="substitute", estimate=True)
+    rec = walker.run(seed, 6.0, fault="imu_frame", onset=100, on_step=guard)
+    assert rec.fall_step < 0 and guard.escalation_step is None
+    imu = [guard.sub.dim_names.index(n) for n in IMU]
+    assert guard.sub.ever[imu].all() and guard.sub.from_estimate[imu].all()
+    assert not guard.sub.ever[9:].any()
+
+
 class _MaskedOracle(_Oracle):
     """The oracle as a monitor trained with channel masking: it records what it is told is
     missing."""
