@@ -93,14 +93,22 @@ def test_estimate_roles_pick_the_source_per_role():
 
 
 def test_estimated_channels_release_in_a_fixed_band_around_the_estimate():
-    """A reading that agrees with the estimate is released after release_s; one 5 sigma off the
-    estimate stays substituted (the prediction's band would have widened to take it)."""
+    """A live reading that agrees with the estimate is released after release_s; one 5 sigma off
+    the estimate stays substituted (the prediction's band would have widened to take it), and so
+    does a stuck one that agrees (no live IMU repeats a reading exactly)."""
     est = _Estimate(gyro=(0.1, 0.1, 0.1), gravity=(0.0, 0.0, -1.0))
     sub = _sub(est, release_s=0.2, max_s=5.0)
     sub.begin(RAW, MEAN, STD)
     sub.flag(["grav_z"])
     for _ in range(15):
         sub.begin(RAW, MEAN, STD)
+    assert sub.active[3]  # agrees with the estimate, but stuck: held
+    live = lambda k: RAW + np.where(np.arange(len(RAW)) < 6, 1e-4 * (k % 2), 0.0).astype(np.float32)  # noqa: E731
+    sub.reset()
+    sub.begin(live(0), MEAN, STD)
+    sub.flag(["grav_z"])
+    for k in range(15):
+        sub.begin(live(k + 1), MEAN, STD)
     assert not sub.active.any()  # RAW's IMU equals the estimate: released within 0.3 s
     off = RAW.copy()
     off[3] += 0.05  # 5 x the estimate's 0.01, inside 3 x 0.1 x sqrt(1 + k) of the prediction

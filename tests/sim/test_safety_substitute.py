@@ -91,16 +91,19 @@ class _ImuNamer(_Oracle):
         return SimpleNamespace(is_anomaly=named, triggered=IMU if named else ())
 
 
-@pytest.mark.parametrize("seed", [4, 7, 14])
-def test_a_rotated_imu_is_replaced_by_the_kinematic_estimate_and_the_walk_stays_up(walker, seed):
-    """Substitution by source: walks that fall with the IMU rotated by 18-25 deg stay up when the
-    named IMU comes from the kinematic orientation estimate; the joints keep their readings.
-    (These three seeds stay up with the IMU named 3 or 4 steps after the onset; of the 16 of
-    seeds 0-39 that fall, 14 stay up at 3 steps, 11 at 4 and 8 at 6.)"""
-    plain = walker.run(seed, 6.0, fault="imu_frame", onset=100)
-    assert plain.meta["fault_params"]["angle_deg"] > 15 and 0 <= plain.fall_step
+@pytest.mark.parametrize(("fault", "seed"), [("imu_frame", 4), ("imu_frame", 7), ("imu_frame", 14),
+                                             ("frozen_sensor", 7), ("frozen_sensor", 11)])  # fmt: skip
+def test_a_rotated_or_frozen_imu_is_replaced_by_the_kinematic_estimate_and_the_walk_stays_up(
+        walker, fault, seed):  # fmt: skip
+    """Substitution by source: walks that fall with the IMU rotated by 18-25 deg, or frozen, stay
+    up when the named IMU comes from the kinematic orientation estimate; the joints keep their
+    readings. No staleness statistics here: a frozen IMU must not be released because its stuck
+    reading happens to agree with the estimate. (Of the walks of seeds 0-39 that fall, 14 of 16
+    rotated and 10 of 11 frozen stay up with the IMU named 3 steps after the onset.)"""
+    plain = walker.run(seed, 6.0, fault=fault, onset=100)
+    assert plain.meta["fault_params"].get("target", "imu") == "imu" and 0 <= plain.fall_step
     guard = MonitorInTheLoop(_ImuNamer(walker, 100), walker, response="substitute", estimate=True)
-    rec = walker.run(seed, 6.0, fault="imu_frame", onset=100, on_step=guard)
+    rec = walker.run(seed, 6.0, fault=fault, onset=100, on_step=guard)
     assert rec.fall_step < 0 and guard.escalation_step is None
     imu = [guard.sub.dim_names.index(n) for n in IMU]
     assert guard.sub.ever[imu].all() and guard.sub.from_estimate[imu].all()

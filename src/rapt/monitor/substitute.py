@@ -21,7 +21,9 @@ estimate every channel comes from the prediction.
 
 Per channel, a substitution lasts until its raw reading has agreed with the prediction for
 ``release_s`` (``|o - mu| <= release_sigma * sigma * sqrt(1 + k)``, k the steps substituted so far
-up to ``drift_s``: the open-loop prediction drifts, so the band widens with it; and not frozen),
+up to ``drift_s``: the open-loop prediction drifts, so the band widens with it; and not frozen:
+neither flagged by the staleness statistics nor, for an IMU channel, a reading equal to the one
+before, which no live IMU repeats),
 or until ``max_s``; a channel from an estimate is released once its reading has agreed with the
 estimate within ``release_sigma`` times the estimate's standard deviation (no widening: the
 estimate does not drift). A channel flagged again within ``rearm_s`` of its release is held to the
@@ -184,6 +186,10 @@ class ChannelSubstitution:
             raise ConfigError(f"envelope lo/hi must be (D,) = ({d},) with lo <= hi")
         self.allowed = np.array([c.role in cfg.roles for c in schema.channels])
         self._sensor = np.array([c.role in SENSOR_ROLES for c in schema.channels])
+        # a live IMU reading never repeats exactly (noise): one that does is not agreement
+        self._vector = np.array([c.role in VECTOR_ROLES for c in schema.channels])
+        self._prev_raw = np.full(d, np.nan, np.float32)
+        self._moved = np.ones(d, bool)
         # clearly outside: 5 % of the width beyond a limit (noise at a joint stop is not evidence)
         pad = 0.05 * (self.hi - self.lo)
         self._lo_far, self._hi_far = self.lo - pad, self.hi + pad
@@ -252,6 +258,7 @@ class ChannelSubstitution:
         self._agree[:] = 0
         self._sticky[:] = False
         self._released[:] = -(10**9)
+        self._prev_raw[:] = np.nan
         self.t = 0
         """Steps since the reset."""
         self._started = -1  # step the current run of substitutions began (-1: none running)
@@ -306,6 +313,8 @@ class ChannelSubstitution:
             frozen = self.guard.frozen
             self.flag(np.flatnonzero(frozen & ~self.active))
         np.copyto(self.out, raw)
+        np.not_equal(raw, self._prev_raw, out=self._moved)
+        np.copyto(self._prev_raw, raw)
         np.less(raw, self._lo_far, out=self._outside)
         self._outside |= raw > self._hi_far
         if mean is None or std is None:
@@ -344,6 +353,7 @@ class ChannelSubstitution:
             np.less_equal(self._tmp, self._band, out=self._ok)
             if frozen is not None:
                 self._ok &= ~frozen
+            self._ok &= self._moved | ~self._vector  # a stuck IMU reading never agrees
             self._ok &= ~self._sticky
             self._agree[:] = np.where(act & self._ok, self._agree + 1, 0)
             self._since[act] += 1
