@@ -3,6 +3,8 @@ missing, and a missing channel is read as missing on both monitor backends."""
 
 from __future__ import annotations
 
+from functools import cache
+
 import numpy as np
 import pytest
 
@@ -15,6 +17,7 @@ from rapt.monitor import BatchMonitor, Monitor, Scorer
 from rapt.monitor.runtime import NumpyNet
 
 
+@cache
 def masked_checkpoint(channel_mask: bool = True) -> Checkpoint:
     """A random-weight tiny forward-dynamics monitor (torch's initialisation), calibrated."""
     import torch
@@ -32,7 +35,7 @@ def masked_checkpoint(channel_mask: bool = True) -> Checkpoint:
     weights = {k: v.detach().numpy().copy() for k, v in net.state_dict().items()}
     ckpt = Checkpoint(cfg, weights, Normalizer.fit(nominal.obs), nominal.dim_names, nominal.dt,
                       Normalizer.fit(nominal.actions), nominal.action_names)  # fmt: skip
-    calib = generate_oscillators(10, 20.0, seed=32)
+    calib = generate_oscillators(6, 20.0, seed=32)
     cal = fit_calibration(Scorer(ckpt).score_episodes(calib), ckpt.dim_names,
                           GateConfig(target_per_hour=200.0), dt=calib.dt)  # fmt: skip
     return ckpt.with_calibration(cal.to_dict())
