@@ -159,9 +159,11 @@ def diagnose_train(
                               "allowed, e.g. 'train-*')."),
     val: str = typer.Option("val", help="Validation split(s) for the temperature."),
     keep_variants: bool = typer.Option(False, help="Also train on the held-out fault "
-                                       "variants (default: leave them for evaluation). The "
-                                       "second implementations of the fault categories are "
-                                       "never trained on."),
+                                       "variants (default: leave them for evaluation)."),
+    implementations: bool = typer.Option(True, help="Train on the second fault implementations "
+                                         "a model may see (rapt.diagnose.taxonomy."
+                                         "TRAINABLE_ALTERNATIVES) where the library has them; "
+                                         "the held-out ones are never trained on."),
     max_iter: int = typer.Option(60, help="Boosting rounds."),
 ) -> None:
     """Train the learned diagnosis on a fault library (gradient-boosted trees, skops)."""
@@ -169,7 +171,7 @@ def diagnose_train(
     from rapt.diagnose.evaluate import is_held_out_implementation, select_splits, training_split
 
     tr, va = select_splits(library, train), select_splits(library, val)
-    tr, removed = training_split(tr, keep_variants)
+    tr, removed = training_split(tr, keep_variants, implementations)
     va = va.subset([not is_held_out_implementation(r) for r in va.rows])
     from rapt.diagnose.library import align
 
@@ -180,7 +182,7 @@ def diagnose_train(
                       "train_faults": sorted({str(r.get("fault")) for r in tr.rows})})
     model.save(out)
     if removed["implementations"]:
-        console.print(f"left out {removed['implementations']} episodes of second fault "
+        console.print(f"left out {removed['implementations']} episodes of held-out second fault "
                       "implementations (evaluation only: --variants implementations)")
     console.print(f"trained on {len(tr)} episodes ({len(model.classes)} causes, "
                   f"{len(model.feature_names)} features), temperature "
@@ -192,9 +194,10 @@ def diagnose_evaluate(
     split: str = typer.Option("test", help="Split(s) to score, comma-separated, globs allowed."),
     model: Path = typer.Option(None, "--model", "-m", help="Model directory (else the rubric "
                                "only)."),
-    variants: str = typer.Option("all", help="all, held_out, standard or implementations (the "
-                                 "second implementations of the fault categories, never "
-                                 "trained on)."),
+    variants: str = typer.Option("all", help="all, held_out, standard, implementations (the "
+                                 "held-out second implementations of the fault categories, "
+                                 "never trained on) or trained_implementations (those a model "
+                                 "may train on)."),
     table: bool = typer.Option(True, help="Markdown tables (else JSON)."),
     margin: float = typer.Option(None, help="Combined ranking: the rubric's lead a physical "
                                  "check needs to decide (default: CombineConfig's)."),

@@ -12,11 +12,12 @@ Two ways in:
   episode file, building each evidence package (the rubric's original benchmark).
 
 ``--variants held_out`` / ``standard`` restricts a split to the held-out fault variants
-(:func:`is_held_out_variant`) or to the others; ``--variants implementations`` to the second
-implementations of the fault categories (:func:`is_held_out_implementation`, e.g. a swap in the
-policy input instead of the sensor driver), which no training set ever holds
-(:func:`training_split`). The three sets are disjoint: ``standard`` and ``held_out`` hold only
-the standard implementations.
+(:func:`is_held_out_variant`) or to the others; ``--variants implementations`` to the held-out
+second implementations of the fault categories (:func:`is_held_out_implementation`, e.g. a swap
+in the policy input instead of the sensor driver), which no training set ever holds
+(:func:`training_split`); ``--variants trained_implementations`` to the second implementations
+a model may train on (:data:`rapt.diagnose.taxonomy.TRAINABLE_ALTERNATIVES`). The four sets are
+disjoint: ``standard`` and ``held_out`` hold only the standard implementations.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ def is_held_out_variant(fault_params: dict[str, Any] | None) -> bool:
     return any(j in HELD_OUT_JOINTS for j in joints)
 
 
-def held_out_implementations() -> frozenset[str]:
+def second_implementations() -> frozenset[str]:
     """The fault names of the simulator's second implementations
     (:data:`rapt.diagnose.taxonomy.SIM_ALTERNATIVE_TO_CAUSE`)."""
     from rapt.diagnose.taxonomy import SIM_ALTERNATIVE_TO_CAUSE
@@ -52,21 +53,45 @@ def held_out_implementations() -> frozenset[str]:
     return frozenset(SIM_ALTERNATIVE_TO_CAUSE)
 
 
-def is_held_out_implementation(row: dict[str, Any] | None) -> bool:
+def held_out_implementations() -> frozenset[str]:
+    """The second implementations no training set holds (all but
+    :data:`rapt.diagnose.taxonomy.TRAINABLE_ALTERNATIVES`)."""
+    from rapt.diagnose.taxonomy import TRAINABLE_ALTERNATIVES
+
+    return second_implementations() - TRAINABLE_ALTERNATIVES
+
+
+def _fault_of(row: dict[str, Any] | None) -> tuple[str | None, dict[str, Any]]:
+    r = row or {}
+    fp = (r.get("fault_params") if "fault_params" in r else r) or {}
+    return r.get("fault") or fp.get("fault"), fp
+
+
+def is_second_implementation(row: dict[str, Any] | None) -> bool:
     """True for a library row (or an episode's ``fault_params``) of a second implementation of
     a fault category: named as one, or recorded with an ``implementation``."""
-    r = row or {}
-    fp = r.get("fault_params") if "fault_params" in r else r
-    fp = fp or {}
-    names = held_out_implementations()
-    return r.get("fault") in names or fp.get("fault") in names or bool(fp.get("implementation"))
+    name, fp = _fault_of(row)
+    return name in second_implementations() or bool(fp.get("implementation"))
 
 
-def training_split(split, keep_variants: bool = False):
+def is_held_out_implementation(row: dict[str, Any] | None) -> bool:
+    """True for a second implementation that no model may train on: any but the
+    :data:`~rapt.diagnose.taxonomy.TRAINABLE_ALTERNATIVES` (an unknown one recorded with an
+    ``implementation`` is held out)."""
+    from rapt.diagnose.taxonomy import TRAINABLE_ALTERNATIVES
+
+    name, _ = _fault_of(row)
+    return is_second_implementation(row) and name not in TRAINABLE_ALTERNATIVES
+
+
+def training_split(split, keep_variants: bool = False, implementations: bool = True):
     """The rows of ``split`` a diagnosis model may train on, and how many were removed: never a
-    second implementation (:func:`is_held_out_implementation`); no held-out variant
-    (:func:`is_held_out_variant`) unless ``keep_variants``."""
-    impl = np.array([is_held_out_implementation(r) for r in split.rows], bool)
+    held-out second implementation (:func:`is_held_out_implementation`); the trainable ones
+    only with ``implementations``; no held-out variant (:func:`is_held_out_variant`) unless
+    ``keep_variants``."""
+    held = np.array([is_held_out_implementation(r) for r in split.rows], bool)
+    second = np.array([is_second_implementation(r) for r in split.rows], bool)
+    impl = held | (second & (not implementations))
     var = np.array([is_held_out_variant(r.get("fault_params")) for r in split.rows], bool)
     drop = impl | (var & (not keep_variants))
     removed = {"implementations": int(impl.sum()),
@@ -191,8 +216,8 @@ def evaluate_split(library, split: str, model_dir=None, variants: str = "all",
     """Scores of the learned model (when given), of the rubric and, where the splits stored
     their evidence, of the two combined (``combine_cfg``: a
     :class:`rapt.diagnose.combine.CombineConfig`, default its defaults) on library split(s)
-    ``split`` (see :func:`select_splits`); ``variants``: all, held_out, standard or
-    implementations (see :data:`VARIANTS`). ``by_fault``: the same per recorded fault name."""
+    ``split`` (see :func:`select_splits`); ``variants``: all, held_out, standard,
+    implementations or trained_implementations (see :data:`VARIANTS`). ``by_fault``: the same per recorded fault name."""
     s, evidences = _select(library, split, variants)
     faults = [str(r.get("fault", "")) for r in s.rows]
     rubric = rubric_rankings(s.X, s.feature_names)
@@ -231,9 +256,9 @@ def by_fault(ranked: Sequence[Sequence[str]], truth: Sequence[str],
     return dict(sorted(out.items()))
 
 
-VARIANTS = ("all", "held_out", "standard", "implementations")
+VARIANTS = ("all", "held_out", "standard", "implementations", "trained_implementations")
 """Row selections of a split: every row; the held-out variants of the standard implementations;
-the other standard rows; the second implementations."""
+the other standard rows; the held-out second implementations; the trainable ones."""
 
 
 def _select(library, split: str, variants: str):
@@ -247,9 +272,10 @@ def _select(library, split: str, variants: str):
         evidences = None  # a split rebuilt without its evidence
     if variants != "all":
         impl = np.array([is_held_out_implementation(r) for r in s.rows], bool)
+        second = np.array([is_second_implementation(r) for r in s.rows], bool)
         held = np.array([is_held_out_variant(r.get("fault_params")) for r in s.rows], bool)
-        keep = {"implementations": impl, "held_out": held & ~impl,
-                "standard": ~held & ~impl}[variants]  # fmt: skip
+        keep = {"implementations": impl, "trained_implementations": second & ~impl,
+                "held_out": held & ~second, "standard": ~held & ~second}[variants]  # fmt: skip
         s = s.subset(keep)
         evidences = None if evidences is None else [e for e, k in zip(evidences, keep) if k]
     return s, evidences
@@ -332,7 +358,7 @@ def split_markdown(res: dict[str, Any]) -> str:
     for who in ("model", "rubric", "combined"):
         if who in res:
             parts.append(f"### {who}: {res['split']} ({res['variants']})\n\n{markdown(res[who])}\n")
-    if res.get("variants") == "implementations" and "by_fault" in res:
+    if res.get("variants") in ("implementations", "trained_implementations") and "by_fault" in res:
         parts.append(by_fault_markdown(res["by_fault"]) + "\n")
     if "combination" in res:
         c = res["combination"]

@@ -63,7 +63,16 @@ SIM_ALTERNATIVE_TO_CAUSE = {
     "init_state_arms": "initialisation_error",
 }
 """The simulator's second fault implementations (``rapt.sim.faults.ALT_FAULTS``; a test keeps the
-two equal) -> the cause of their category. A diagnosis model never trains on them."""
+two equal) -> the cause of their category. A diagnosis model may train on those in
+:data:`TRAINABLE_ALTERNATIVES`, never on the others."""
+TRAINABLE_ALTERNATIVES = frozenset({"push_arm", "friction_sole", "motor_locked",
+                                    "action_latency_jitter", "sensor_noise_spikes",
+                                    "frozen_sensor_zero", "init_state_arms"})  # fmt: skip
+"""The second implementations a diagnosis model may train on: every other one in the simulator's
+registry order, from the first (a test keeps the rule). The other six (payload on an arm, gain
+loss as a torque limit, a torque dead band, latency of the joints only, an IMU offset, a swap in
+the policy input) stay out of every training set: they measure transfer to an implementation
+never seen."""
 SIM_FAULT_TO_CAUSE = {
     "friction": "terrain_contact", "push": "external_push", "payload": "payload_mismatch",
     "sensor_noise": "sensor_noise", "sensor_bias": "sensor_bias", "frozen_sensor": "frozen_sensor",

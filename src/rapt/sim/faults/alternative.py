@@ -6,9 +6,11 @@ different place in the loop: a swap in the policy's input instead of the sensor 
 as a torque limit instead of a PD-gain drop, a payload on a hand instead of the torso, and so on.
 They are registered apart from the 15 standard faults (``rapt.sim.faults.ALT_FAULTS``; ``--faults
 alt``) and never change what the standard names do or sample. Their records carry ``category``
-and ``implementation``, and :func:`rapt.diagnose.evaluate.is_held_out_implementation` keeps them
-out of every training set: they measure whether the diagnosis learned the cause or the one way
-the simulator happened to produce it.
+and ``implementation``. A diagnosis model may train on every other one
+(:data:`rapt.diagnose.taxonomy.TRAINABLE_ALTERNATIVES`); the others
+(:func:`rapt.diagnose.evaluate.is_held_out_implementation`) stay out of every training set: they
+measure whether the diagnosis learned the cause or the ways the simulator happened to produce
+it.
 """
 
 from __future__ import annotations
