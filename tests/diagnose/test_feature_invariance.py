@@ -114,7 +114,7 @@ def test_evidence_without_calibration_scale_still_featurises(base):
 
 
 def test_shipped_model_still_ranks_old_and_new_evidence_alike(base):
-    """The shipped g1-v1 model reads its v1 features by name: evidence with and without the
+    """The shipped model (v1 features) reads its features by name: evidence with and without the
     calibration scale gets the same ranking and probabilities."""
     _, ev = base
     model = DiagnosisModel.load(DEFAULT_MODEL)

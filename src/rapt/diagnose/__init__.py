@@ -39,7 +39,7 @@ __all__ = ["DEFAULT_COMBINE", "DEFAULT_MODEL", "DEFAULT_TAXONOMY", "PROVIDERS",
            "build_prompt", "classifier_rank", "combined_rank", "diagnose", "diagnose_async",
            "load_taxonomy", "make_provider", "offline_rank", "parse_ranking"]
 
-DEFAULT_MODEL = Path(__file__).parent / "models" / "g1-v1"
+DEFAULT_MODEL = Path(__file__).parent / "models" / "g1-v2"
 """The shipped diagnosis model (trained on the G1 fault library, see docs/explain.md)."""
 
 _POOL: ThreadPoolExecutor | None = None
