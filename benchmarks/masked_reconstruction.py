@@ -70,6 +70,19 @@ def drop_errors(scorer, obs: np.ndarray, act: np.ndarray, idx: np.ndarray, start
     return err
 
 
+def walks(path: Path, n: int, seed: int, faults: str, workers: int):
+    """``n`` 20-s G1 walks from base ``seed``, collected once and kept at ``path``."""
+    from rapt.data import Episodes
+    from rapt.sim.collect import collect
+
+    if path.exists():
+        return Episodes.load(path)
+    eps = collect("velocity", "ppo", episodes=n, seconds=20.0, faults=faults, workers=workers,
+                  seed=seed)  # fmt: skip
+    eps.save(path)
+    return eps
+
+
 def step_cost(path: str, nominal, steps: int = 2000) -> dict:
     """Median and p99 wall time of ``Monitor.step`` (µs) on the masked checkpoint: nothing missing
     (the default backend) and the IMU marked missing (the numpy path)."""
@@ -113,18 +126,11 @@ def main() -> None:
     from rapt.data import Episodes
     from rapt.evaluate.report import evaluate
     from rapt.monitor.scorer import Scorer
-    from rapt.sim.collect import collect
 
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    nominal_file = out / f"nominal_{a.walks}_seed{a.seed}.npz"
-    if nominal_file.exists():
-        nominal = Episodes.load(nominal_file)
-    else:
-        nominal = collect("velocity", "ppo", episodes=a.walks, seconds=20.0, faults="none",
-                          workers=a.workers, seed=a.seed)  # fmt: skip
-        nominal.save(nominal_file)
+    nominal = walks(out / f"nominal_{a.walks}_seed{a.seed}.npz", a.walks, a.seed, "none", a.workers)
     plain, masked = Checkpoint.load(a.plain), Checkpoint.load(a.masked)
     if not masked.model.channel_mask:
         raise SystemExit(f"{a.masked}: not trained with channel masking (train with --channel-mask)")
@@ -153,13 +159,8 @@ def main() -> None:
             row["walks"] = len(errs)
             table.setdefault(group, {})[mode] = row
             print(group, mode, {k: round(v, 3) for k, v in row.items()}, flush=True)
-    faulted_file = out / f"faulted_{a.faulted}_seed{a.fault_seed}.npz"
-    if faulted_file.exists():
-        faulted = Episodes.load(faulted_file)
-    else:
-        faulted = collect("velocity", "ppo", episodes=a.faulted, seconds=20.0, faults="all",
-                          workers=a.workers, seed=a.fault_seed)  # fmt: skip
-        faulted.save(faulted_file)
+    faulted = walks(out / f"faulted_{a.faulted}_seed{a.fault_seed}.npz", a.faulted,
+                    a.fault_seed, "all", a.workers)  # fmt: skip
     labelled = Episodes.concat([nominal, faulted])
     detection = {}
     for name, ck in (("plain", plain), ("masked", masked)):
