@@ -78,6 +78,8 @@ def test_marking_a_channel_missing_reaches_the_network_and_not_its_score():
 
 
 def test_missing_steps_agree_on_the_fused_and_numpy_monitors():
+    """The kernel takes the mask indicator as an input: the same verdicts and predictions as
+    the numpy monitor, every step in the kernel."""
     pytest.importorskip("numba")
     ckpt = masked_checkpoint()
     cal = Calibration.from_dict(ckpt.calibration)
@@ -87,12 +89,15 @@ def test_missing_steps_agree_on_the_fused_and_numpy_monitors():
     ep = generate_oscillators(1, 6.0, "all", seed=34)[0]
     miss = np.zeros(ep.obs.shape[1], bool)
     miss[:2] = True
+    checked = []  # the fused monitor's checked path: never taken on good input
+    fused._batch.step = lambda *a, _step=fused._batch.step, **k: checked.append(1) or _step(*a, **k)
     for t in range(ep.length):
         m = miss if 100 <= t < 160 else None
         a, b = fused.step(ep.obs[t], ep.actions[t], missing=m), ref.step(ep.obs[t], ep.actions[t], missing=m)
         assert a.t == b.t and a.is_anomaly == b.is_anomaly and a.triggered == b.triggered, t
         assert float(np.abs(a.scores - b.scores).max()) <= 1e-4, t
         np.testing.assert_allclose(a.prediction, b.prediction, rtol=1e-4, atol=1e-4)
+    assert not checked  # the missing steps ran in the kernel too
 
 
 def test_missing_channels_on_a_plain_model_are_a_flagged_verdict():

@@ -345,7 +345,7 @@ class Monitor:
         stand-in at this step, such as a sensor substituted by the monitor's own prediction; the
         model, told so, corrects them from the other channels (cross-channel reconstruction)
         instead of rolling the stand-in on.
-        Such a step runs on the numpy path whatever the backend (the state is shared).
+        Both backends take it (the fused kernel sets the mask indicator among its inputs).
         """
         if missing is not None and not np.any(missing):
             missing = None
@@ -353,9 +353,10 @@ class Monitor:
             return self._error_verdict(int(self._batch.state.t[0]), ConfigError(
                 "missing channels need a model trained with channel masking (rapt train "
                 "--channel-mask); this monitor's model reads every channel"))  # fmt: skip
-        if self._fused is not None and missing is None:  # good input: one kernel call; anything else: checked path
+        fused = self._fused is not None and (missing is None or self._fused.channel_mask)
+        if fused:  # good input: one kernel call; anything else: checked path
             try:
-                fast = self._fused.step(obs, action)
+                fast = self._fused.step(obs, action, missing)
             except Exception:  # noqa: BLE001 - nothing was committed: the checked step decides
                 fast = None
             if fast is not None:

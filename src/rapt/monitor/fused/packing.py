@@ -94,6 +94,9 @@ class FusedStep:
         weights = scorer.weights  # the ScoringBackend protocol: None for an ONNX session
         if weights is None:
             raise TypeError("the fused kernel needs a checkpoint's weights (not an ONNX session)")
+        self.channel_mask = bool(getattr(scorer, "channel_mask", False))
+        if self.channel_mask:  # the whole network: its mask indicator is an input slot we set
+            cfg, weights = scorer.ckpt.model, scorer.ckpt.weights
         self.cfg = cfg
         self.dynamics = scorer.dynamics
         d, na = cfg.obs_dim, (cfg.action_dim if scorer.dynamics else 0)
@@ -109,6 +112,9 @@ class FusedStep:
         self.cal = pack_rule(rule, d)
         self.sc = aligned_empty(scratch_size(cfg))
         self.sc[:] = 0.0
+        # the kernel writes the normalised observation and action into sc[:d + na] and reads
+        # the network input sc[:input_dim]: the indicator's slots keep what is put there
+        self._indicator = self.sc[d + na : d + na + d] if self.channel_mask else None
         self.xo = np.zeros(d, np.float32)
         self.xa = np.zeros(max(na, 1), np.float32)
         self.scores = np.zeros(d, np.float32)
@@ -166,12 +172,23 @@ class FusedStep:
         normalised views that the next step overwrites; whether they hold a prediction yet)."""
         return self.state_arrays[1], self.state_arrays[2], bool(self.state_arrays[3][0])
 
-    def step(self, obs, action):
+    def step(self, obs, action, missing=None):
         """One step on good input: :func:`fused_step`'s tuple, with ``scores`` and
         ``fired[:n_fired]`` updated; None: the checked path must take it (nothing was changed).
 
         A float32 vector goes into the kernel as it is; anything else is converted first.
+        ``missing`` (D,) bool, for a channel-mask model: the indicator of this step.
         """
+        if missing is not None:
+            ind = self._indicator
+            m = np.asarray(missing)
+            if ind is None or m.shape != ind.shape or m.dtype.kind not in "bui":
+                return None
+            ind[:] = m != 0
+            try:
+                return self.step(obs, action)
+            finally:
+                ind[:] = 0.0
         if type(obs) is not np.ndarray or obs.dtype is not _FLOAT32 or obs.ndim != 1:
             if not self.load(obs, self.xo):
                 return None
