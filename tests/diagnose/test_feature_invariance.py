@@ -151,3 +151,32 @@ def test_calibration_scale_is_a_declared_read_and_labels_stay_unread(base):
     poisoned["context"] = {"task": "dance", "fell": True, "fall_step": 3}
     a, b = evidence_features(ev, "all"), evidence_features(poisoned, "all")
     np.testing.assert_array_equal(np.array(list(a.values())), np.array(list(b.values())))
+
+
+def test_cli_builds_a_split_in_a_feature_set_and_refeaturizes_it(dynamics_dir, tmp_path):
+    """`rapt diagnose library --feature-set v2` writes v2 columns; `rapt diagnose refeaturize`
+    recomputes the same split as v1 from its stored evidence, and an unknown set names the
+    choices."""
+    from typer.testing import CliRunner
+
+    from rapt.cli.main import app
+    from rapt.data.synthetic import generate_oscillators
+    from rapt.diagnose.library import load_evidence, load_split
+
+    src = tmp_path / "eps.npz"
+    generate_oscillators(6, 10.0, "all", seed=4).save(src)
+    lib = tmp_path / "lib"
+    run = CliRunner().invoke
+    res = run(app, ["diagnose", "library", str(src), "-c", str(dynamics_dir), "-l", str(lib),
+                    "--split", "t-1", "--feature-set", "v2"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    v2 = load_split(lib, "t-1")
+    assert len(v2) > 0 and "m_gate_local_tail_log" in v2.feature_names
+    assert "risk_after_1s_mean" not in v2.feature_names
+    res = run(app, ["diagnose", "refeaturize", "-l", str(lib), "--split", "t-*", "--feature-set", "v1"])
+    assert res.exit_code == 0, res.output
+    v1 = load_split(lib, "t-1")
+    assert v1.feature_names == list(evidence_features(load_evidence(lib, "t-1")[0], "v1"))
+    assert "m_gate_local_tail_log" not in v1.feature_names and v1.labels == v2.labels
+    bad = run(app, ["diagnose", "refeaturize", "-l", str(lib), "--split", "t-1", "--feature-set", "v9"])
+    assert bad.exit_code != 0 and "v1, monitor, v2, all" in bad.output

@@ -131,13 +131,21 @@ def diagnose_library(
     steps: int = typer.Option(16, help="Integration steps of the saliency."),
     role_map: Path = typer.Option(None, help="JSON {channel: role or {role, joint, axis, group}} "
                                   "for episodes whose channels carry no declared schema."),
+    feature_set: str = typer.Option("v1", help="Features to compute: v1 (the shipped models'), "
+                                    "v2, all or monitor (docs/explain.md, 'Features across "
+                                    "monitors')."),
 ) -> None:
     """Evidence features of the detected faulted episodes, one split of a fault library."""
     from rapt.checkpoint import Checkpoint
     from rapt.data import Episodes
+    from rapt.diagnose.features import FEATURE_SETS
     from rapt.diagnose.library import build_split
     from rapt.explain import SaliencyConfig
 
+    if feature_set not in FEATURE_SETS:
+        from rapt.errors import ConfigError
+
+        raise ConfigError(f"--feature-set {feature_set!r}; choose one of {', '.join(FEATURE_SETS)}")
     ckpt = Checkpoint.load(checkpoint)
     channels = None
     if role_map is not None:
@@ -147,9 +155,28 @@ def diagnose_library(
         channels = ChannelSchema.from_role_map(names, json.loads(role_map.read_text()),
                                                source=str(role_map))
     s = build_split(library, split, ckpt, [str(p) for p in episodes], channels,
-                    SaliencyConfig(n_steps=steps))
+                    SaliencyConfig(n_steps=steps), feature_set=feature_set)
     console.print(f"{split}: {len(s)} detected faulted episodes, {len(s.feature_names)} "
                   f"features -> {library}")
+
+@diagnose.command("refeaturize")
+def diagnose_refeaturize(
+    library: Path = typer.Option(..., "--library", "-l", help="Fault library directory."),
+    split: str = typer.Option(..., help="Split(s) to recompute, comma-separated, globs allowed."),
+    feature_set: str = typer.Option("v1", help="v1, v2, all or monitor."),
+) -> None:
+    """Recompute splits' features from their stored evidence (another feature set, or after the
+    features changed), so that every split a model trains on has the same columns."""
+    from rapt.diagnose.evaluate import split_names
+    from rapt.diagnose.features import FEATURE_SETS
+    from rapt.diagnose.library import refeaturize
+    from rapt.errors import ConfigError
+
+    if feature_set not in FEATURE_SETS:
+        raise ConfigError(f"--feature-set {feature_set!r}; choose one of {', '.join(FEATURE_SETS)}")
+    for name in split_names(library, split):
+        s = refeaturize(library, name, feature_set)
+        console.print(f"{name}: {len(s)} episodes, {len(s.feature_names)} {feature_set} features")
 
 @diagnose.command("train")
 def diagnose_train(
