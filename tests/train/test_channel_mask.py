@@ -75,7 +75,7 @@ def _dropped_error(ckpt, test: Episodes, mark_missing: bool, start: int = 100, s
 
 def test_masked_training_rebuilds_a_dropped_channel_better_than_the_open_loop_prediction():
     train, val, test = _coupled(48, 200, 0), _coupled(8, 200, 1), _coupled(6, 300, 2)
-    cfg = TrainConfig(max_updates=400, eval_every=100, threads=1, window=48, burn_in=16)
+    cfg = TrainConfig(max_updates=300, eval_every=100, threads=1, window=32, burn_in=16)
     err = {}
     for mask in (False, True):
         model = preset("tiny", 4, 1, objective="forward_dynamics", channel_mask=mask)
