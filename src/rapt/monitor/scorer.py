@@ -121,7 +121,7 @@ class _NllScorer:
     def predict(self, obs: np.ndarray, z: np.ndarray, actions: np.ndarray | None, h: np.ndarray,
                 missing: np.ndarray | None = None):  # fmt: skip
         """Network step: normalised (mu, log_var) and the next state. ``z`` is ``obs`` normalised;
-        ``missing`` (B, D) bool marks channels the network is not to read (``channel_mask``)."""
+        ``missing`` (B, D) bool marks channels whose value is a stand-in (``channel_mask``)."""
         raise NotImplementedError
 
     def _no_mask(self, missing: np.ndarray | None) -> None:
