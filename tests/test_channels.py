@@ -87,3 +87,36 @@ def test_episode_files_and_checkpoints_carry_the_schema(tmp_path, dynamics_ckpt)
     (path / "channels.json").write_text((path / "channels.json").read_text().replace("joint_pos", "gyro"))
     with pytest.raises(CheckpointError, match="channels.json: SHA-256"):
         Checkpoint.load(path)
+
+
+def test_mirrors_pair_each_sided_channel_with_the_same_one_on_the_other_side():
+    from rapt.channels import ChannelSchema, ChannelSpec
+
+    schema = ChannelSchema((
+        ChannelSpec("q_left_knee", "joint_pos", joint="left_knee", group="left_leg"),
+        ChannelSpec("q_right_knee", "joint_pos", joint="right_knee", group="right_leg"),
+        ChannelSpec("dq_left_knee", "joint_vel", joint="left_knee", group="left_leg"),
+        ChannelSpec("q_waist_yaw", "joint_pos", joint="waist_yaw", group="torso"),
+        ChannelSpec("LeftElbow", "joint_pos", joint="LeftElbow", group="left_arm"),
+        ChannelSpec("RightElbow", "joint_pos", joint="RightElbow", group="right_arm"),
+        ChannelSpec("left_thing", "other"),  # no declared side: never paired by its name alone
+        ChannelSpec("right_thing", "other"),
+    ))  # fmt: skip
+    # the right knee's velocity is missing, so the left one has no partner
+    assert schema.mirrors().tolist() == [1, 0, -1, -1, 5, 4, -1, -1]
+
+
+def test_every_limb_channel_of_the_g1_has_its_mirror():
+    pytest.importorskip("mujoco")
+    from rapt.sim.sensors import channel_schema
+
+    schema = channel_schema("velocity")
+    m = schema.mirrors()
+    for i, c in enumerate(schema.channels):
+        if c.side:
+            j = int(m[i])
+            assert j >= 0 and m[j] == i, c.name
+            other = schema.channels[j]
+            assert (other.role, other.side) == (c.role, {"left": "right", "right": "left"}[c.side])
+        else:
+            assert m[i] == -1, c.name

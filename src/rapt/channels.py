@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -144,6 +145,15 @@ class ChannelSpec:
         return side_of(self.body_part)
 
 
+_SIDES = {"left": "right", "right": "left", "Left": "Right", "Right": "Left", "LEFT": "RIGHT",
+          "RIGHT": "LEFT"}  # fmt: skip
+
+
+def _swap_sides(name: str) -> str:
+    """``name`` with every ``left`` and ``right`` (any of three casings) swapped."""
+    return re.sub("|".join(_SIDES), lambda m: _SIDES[m.group()], name)
+
+
 _SPEC_KEYS = {f.name for f in fields(ChannelSpec)}
 
 
@@ -197,6 +207,22 @@ class ChannelSchema:
         for i, c in enumerate(self.channels):
             if c.group:
                 out.setdefault(c.group, []).append(i)
+        return out
+
+    def mirrors(self) -> np.ndarray:
+        """(D,) int64: for each channel of a sided limb, the index of the same channel on the
+        other side (same role and axis, the mirrored body part, and the joint (else the channel)
+        named with ``left`` and ``right`` swapped); -1 where there is none. On a bilateral robot a
+        nominal fact about one side's joint (say, that its gait passes the description's limit)
+        holds for the other side's too."""
+        key = {(c.role, c.axis, c.group, c.joint or c.name): i
+               for i, c in enumerate(self.channels) if c.side}  # fmt: skip
+        out = np.full(len(self.channels), -1, dtype=np.int64)
+        for i, c in enumerate(self.channels):
+            if c.side:
+                j = key.get((c.role, c.axis, _swap_sides(c.group or ""),
+                             _swap_sides(c.joint or c.name)))  # fmt: skip
+                out[i] = -1 if j is None or j == i else j
         return out
 
     def envelope(self) -> tuple[np.ndarray, np.ndarray]:

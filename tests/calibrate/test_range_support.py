@@ -148,3 +148,36 @@ def test_declared_conflict_names_its_choices():
 
     with pytest.raises(ConfigError, match="observe or keep"):
         GateConfig(declared_conflict="widen")
+
+
+def test_a_declared_envelope_passed_on_one_side_is_taken_as_passed_on_the_other():
+    """c0 and c1 are one joint on the left and right (declared at +-1 each). The calibration
+    happens to see only the left one pass its limit; on deployment the right one does the same.
+    With the schema's mirror pairs the right joint is an observed range too, and stays quiet."""
+    rng = np.random.default_rng(5)
+    lo, hi = np.full(D, np.nan), np.full(D, np.nan)
+    lo[:2], hi[:2] = -1.0, 1.0
+
+    def sided(n, right_scale):
+        return [(s, x * np.array([1.0, right_scale, 1.0, 1.0]), m) for s, x, m in _episodes("ar", rng, n)]
+
+    eps, fresh = sided(30, 0.2), sided(60, 1.0)
+    mirror = np.array([1, 0, -1, -1])
+    cfg = GateConfig(use_cusum=False)
+    plain = fit_calibration(eps, NAMES, cfg, envelope=(lo, hi), dt=DT)
+    paired = fit_calibration(eps, NAMES, cfg, envelope=(lo, hi), dt=DT, mirror=mirror)
+    assert [c["channel"] for c in plain.report["range_conflicts"]] == ["c0"]
+    right = paired.report["range_conflicts"][1]
+    assert right["channel"] == "c1" and right["mirror_of"] == "c0"
+    assert paired.report["range_declared"] == 0
+    assert any("mirror channel(s) on the other side (e.g. c1, mirror of c0)" in n
+               for n in paired.report.notes)  # fmt: skip
+
+    def right_events(cal):
+        gap = int(cal.config.event_gap_s / DT)
+        return sum(count_events((r[1][:, 1] > cal.range_hi[1]) | (r[1][:, 1] < cal.range_lo[1]), gap)
+                   for r in fresh)  # fmt: skip
+
+    assert right_events(plain) > 20  # the declared +-1.2 is crossed all the time
+    assert right_events(paired) <= 1
+    assert paired.range_hi[1] >= right["covered"][1] > 1.0 and paired.range_lo[1] <= right["covered"][0] < -1.0

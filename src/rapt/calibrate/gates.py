@@ -473,27 +473,57 @@ def conflict_report(obs: np.ndarray, envelope: tuple[np.ndarray, np.ndarray],
             for i in np.flatnonzero(conflict)]  # fmt: skip
 
 
-def envelope_conflicts(obs: np.ndarray, envelope: tuple[np.ndarray, np.ndarray] | None,
-                       cfg: GateConfig, dim_names: list[str]) -> tuple[np.ndarray, list[dict[str, Any]]]:  # fmt: skip
+def envelope_conflicts(
+    obs: np.ndarray, envelope: tuple[np.ndarray, np.ndarray] | None, cfg: GateConfig,
+    dim_names: list[str], mirror: np.ndarray | None = None,
+) -> tuple[np.ndarray, list[dict[str, Any]], tuple[np.ndarray, np.ndarray] | None]:  # fmt: skip
     """The declared channels the nominal ``obs`` pass: the (D,) mask whose bounds are to cover
-    the data too (empty with ``declared_conflict="keep"``), and the report's list of every one."""
+    the data too (empty with ``declared_conflict="keep"``), the report's list of every one, and
+    the envelope the bounds are to cover.
+
+    ``mirror`` ((D,) int, :meth:`rapt.channels.ChannelSchema.mirrors`): a conflict on one side of
+    the robot extends to the same channel on the other side, whose own calibration data may not
+    have reached the limit yet. Its envelope is widened, at both ends, by as much of its width as
+    the passing side went beyond its own (the report marks it ``mirror_of``)."""
     passed = declared_conflicts(obs, envelope, cfg.declared_margin)
     report = conflict_report(obs, envelope, passed, dim_names) if passed.any() else []
-    return (passed if cfg.declared_conflict == "observe" else np.zeros_like(passed)), report
+    if mirror is not None and passed.any() and cfg.declared_conflict == "observe":
+        partner = np.asarray(mirror, np.int64)
+        d_lo, d_hi = (np.array(e, np.float64) for e in envelope)
+        width = d_hi - d_lo
+        seen_lo, seen_hi = np.asarray(obs, np.float64).min(axis=0), np.asarray(obs, np.float64).max(axis=0)
+        extra, declared = np.zeros_like(passed), declared_mask(envelope, len(passed))
+        for i in np.flatnonzero(passed):
+            j = int(partner[i])
+            if j < 0 or passed[j] or not declared[j]:
+                continue
+            over = max(seen_hi[i] - d_hi[i], d_lo[i] - seen_lo[i], 0.0) / width[i]
+            d_lo[j], d_hi[j] = d_lo[j] - over * width[j], d_hi[j] + over * width[j]
+            extra[j] = True
+            report.append({**conflict_report(obs, envelope, extra & (np.arange(len(extra)) == j),
+                                             dim_names)[0],
+                           "mirror_of": dim_names[i], "covered": [float(d_lo[j]), float(d_hi[j])]})  # fmt: skip
+        envelope = (d_lo, d_hi)
+        passed = passed | extra
+    return (passed if cfg.declared_conflict == "observe" else np.zeros_like(passed)), report, envelope
 
 
 def conflict_note(conflicts: list[dict[str, Any]], cfg: GateConfig) -> str | None:
     """The report's sentence on channels where the nominal data passed the declared envelope."""
     if not conflicts:
         return None
-    c = conflicts[0]
+    mirrored = [c for c in conflicts if c.get("mirror_of")]
+    own = [c for c in conflicts if not c.get("mirror_of")]
+    c = own[0] if own else conflicts[0]
     eg = (f"{c['channel']} reached {c['seen'][0]:.3g}..{c['seen'][1]:.3g} against the declared "
           f"{c['declared'][0]:.3g}..{c['declared'][1]:.3g}")
     then = ("their bounds cover both and count as observed ranges"
             if cfg.declared_conflict == "observe" else
             "the declared bounds stay (declared_conflict='keep'), so nominal operation alarms")
-    return (f"nominal calibration data passes the declared envelope on {len(conflicts)} "
-            f"channel(s) (e.g. {eg}): {then}. The robot description and the data disagree: "
+    also = (f"; so do their {len(mirrored)} mirror channel(s) on the other side (e.g. "
+            f"{mirrored[0]['channel']}, mirror of {mirrored[0]['mirror_of']})" if mirrored else "")
+    return (f"nominal calibration data passes the declared envelope on {len(own)} "
+            f"channel(s) (e.g. {eg}): {then}{also}. The robot description and the data disagree: "
             "check the limits (--urdf, --schema), or a simulator that does not enforce them")
 
 
@@ -505,6 +535,7 @@ def fit_calibration(
     envelope: tuple[np.ndarray, np.ndarray] | None = None,
     dt: float = 0.02,
     exogenous: np.ndarray | None = None,
+    mirror: np.ndarray | None = None,
 ) -> Calibration:
     """Fit thresholds on nominal ``traces``; ``holdout`` episodes choose (target-FAR) or check
     (per-hour) the operating point.
@@ -516,6 +547,9 @@ def fit_calibration(
         exogenous: (D,) bool, channels set from outside the dynamics (commands): ``per_hour``
             mode keeps them out of the local and CUSUM gates (a command change is not
             predictable, and not a fault); the range gate still watches them.
+        mirror: (D,) int, each sided channel's counterpart on the other side, -1 none
+            (:meth:`rapt.channels.ChannelSchema.mirrors`): a declared envelope that nominal
+            data passes on one side is treated as passed on both (:func:`envelope_conflicts`).
     """
     cfg = config or GateConfig()
     if not traces:
@@ -524,14 +558,14 @@ def fit_calibration(
         from rapt.calibrate.per_hour import fit_per_hour
 
         return fit_per_hour(traces, dim_names, cfg, holdout=holdout, envelope=envelope, dt=dt,
-                            exogenous=exogenous)  # fmt: skip
+                            exogenous=exogenous, mirror=mirror)  # fmt: skip
     scores, obs = _scored_steps(traces, cfg.warmup_steps)
     tau, sigma = scores.max(axis=0), scores.std(axis=0)
     base = np.median(scores, axis=0)
     mean = scores.mean(axis=1)
     g_tau, g_sigma, g_base = float(mean.max()), float(mean.std()), float(np.median(mean))
     eps = 1e-6
-    conflict, conflicts = envelope_conflicts(obs, envelope, cfg, list(dim_names))
+    conflict, conflicts, envelope = envelope_conflicts(obs, envelope, cfg, list(dim_names), mirror)
     range_lo, range_hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope,
                                       cfg.declared_margin, conflict)  # fmt: skip
     calib = Calibration(

@@ -65,8 +65,10 @@ def fit_per_hour(
     envelope: tuple[np.ndarray, np.ndarray] | None = None,
     dt: float = 0.02,
     exogenous: np.ndarray | None = None,
+    mirror: np.ndarray | None = None,
 ) -> Calibration:
-    """Fit a ``per_hour`` calibration; see the module docstring."""
+    """Fit a ``per_hour`` calibration; see the module docstring (``mirror`` as in
+    :func:`rapt.calibrate.gates.fit_calibration`)."""
     from rapt._deps import require
 
     require("scipy", extra="train", purpose="tail-model calibration")
@@ -95,7 +97,7 @@ def fit_per_hour(
             f"(e.g. {fallbacks[0]}: {fits[dim_names.index(fallbacks[0])].fallback})"
         )
     declared = declared_mask(envelope, d)
-    conflict, conflicts = envelope_conflicts(obs, envelope, cfg, list(dim_names))
+    conflict, conflicts, envelope = envelope_conflicts(obs, envelope, cfg, list(dim_names), mirror)
     lo, hi = range_bounds(obs, cfg.range_margin, cfg.range_min_width, envelope, cfg.declared_margin,
                           conflict)  # fmt: skip
     declared &= ~conflict  # the data set these bounds too: observed ranges from here on

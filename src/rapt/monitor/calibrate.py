@@ -103,7 +103,8 @@ def fit_traces(
     envelope = schema.envelope() if declared_envelope else None
     exogenous = np.isin(np.arange(len(ckpt.dim_names)), schema.indices("command"))
     return fit_calibration(fit_on, ckpt.dim_names, config, holdout=holdout, envelope=envelope,
-                           dt=ckpt.dt, exogenous=exogenous)  # fmt: skip
+                           dt=ckpt.dt, exogenous=exogenous,
+                           mirror=schema.mirrors() if declared_envelope else None)  # fmt: skip
 
 
 MAX_FOLDS = 10
