@@ -40,8 +40,9 @@ assets: $(STAMP)
 demo: $(STAMP)
 	$(RAPT) demo
 
+# test files run in parallel, one file per worker (at most 4: each imports torch and MuJoCo)
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --maxprocesses 4 --dist loadfile
 
 bench: $(STAMP)
 	$(PY) benchmarks/run.py

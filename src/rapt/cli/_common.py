@@ -14,7 +14,7 @@ from rich.markup import escape
 from rapt.errors import RaptError
 from rapt.evaluate.tables import calibration_lines, console, dump_json, fmt, metrics_table
 
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, soft_wrap=True)
 
 
 def friendly(fn):

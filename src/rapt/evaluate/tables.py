@@ -14,7 +14,8 @@ from rich.table import Table
 if TYPE_CHECKING:
     from rapt.calibrate.gates import Calibration
 
-console = Console()
+console = Console(soft_wrap=True)
+"""Lines are never broken: a path or a note stays whole, for copying and for grep in logs."""
 
 
 def fmt(x: Any) -> str:
