@@ -500,9 +500,9 @@ def envelope_conflicts(
             over = max(seen_hi[i] - d_hi[i], d_lo[i] - seen_lo[i], 0.0) / width[i]
             d_lo[j], d_hi[j] = d_lo[j] - over * width[j], d_hi[j] + over * width[j]
             extra[j] = True
-            report.append({**conflict_report(obs, envelope, extra & (np.arange(len(extra)) == j),
-                                             dim_names)[0],
-                           "mirror_of": dim_names[i], "covered": [float(d_lo[j]), float(d_hi[j])]})  # fmt: skip
+            own = conflict_report(obs, envelope, np.arange(len(extra)) == j, dim_names)[0]
+            report.append({**own, "mirror_of": dim_names[i],
+                           "covered": [float(d_lo[j]), float(d_hi[j])]})  # fmt: skip
         envelope = (d_lo, d_hi)
         passed = passed | extra
     return (passed if cfg.declared_conflict == "observe" else np.zeros_like(passed)), report, envelope
