@@ -106,6 +106,23 @@ def test_mirrors_pair_each_sided_channel_with_the_same_one_on_the_other_side():
     assert schema.mirrors().tolist() == [1, 0, -1, -1, 5, 4, -1, -1]
 
 
+def test_mirrors_pair_a_quadrupeds_legs_by_their_side_abbreviations():
+    from rapt.channels import ChannelSchema, ChannelSpec
+
+    schema = ChannelSchema((
+        ChannelSpec("FL_calf_pos", "joint_pos", joint="FL_calf_joint", group="front_left_leg"),
+        ChannelSpec("FR_calf_pos", "joint_pos", joint="FR_calf_joint", group="front_right_leg"),
+        ChannelSpec("RL_calf_pos", "joint_pos", joint="RL_calf_joint", group="rear_left_leg"),
+        ChannelSpec("RR_calf_pos", "joint_pos", joint="RR_calf_joint", group="rear_right_leg"),
+        ChannelSpec("lf_kfe", "joint_vel", joint="LF_KFE", group="front_left_leg"),
+        ChannelSpec("rf_kfe", "joint_vel", joint="RF_KFE", group="front_right_leg"),
+        # a front leg is never paired with a rear one, nor an abbreviation inside a word
+        ChannelSpec("FLR_x", "joint_vel", joint="FLR_x", group="front_left_leg"),
+        ChannelSpec("RLR_x", "joint_vel", joint="RLR_x", group="rear_right_leg"),
+    ))  # fmt: skip
+    assert schema.mirrors().tolist() == [1, 0, 3, 2, 5, 4, -1, -1]
+
+
 def test_every_limb_channel_of_the_g1_has_its_mirror():
     pytest.importorskip("mujoco")
     from rapt.sim.sensors import channel_schema
