@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from rapt.cli._common import Commands
+from rapt.cli._common import Commands, err_console
 from rapt.errors import RaptError
 
 FAULTS_HELP = ("none | all | alt | NAME[,NAME...]; episode i gets the (i mod n)-th fault (alt: the "
@@ -87,7 +87,6 @@ def collect(
 
 def _summary(eps) -> None:
     """Falls per fault category, printed as a small table."""
-    from rich.console import Console
     from rich.table import Table
 
     table = Table("fault", "episodes", "falls", "mean fall delay (s)")
@@ -98,7 +97,7 @@ def _summary(eps) -> None:
                   if eps.meta[i]["fall_step"] >= 0]  # fmt: skip
         mean = f"{0.02 * sum(delays) / len(delays):.2f}" if delays else "-"
         table.add_row(name, str(len(idx)), str(len(falls)), mean)
-    Console(stderr=True).print(table)
+    err_console.print(table)
 
 
 @app.command()
