@@ -11,7 +11,7 @@ import pytest
 
 from rapt.errors import ConfigError
 from rapt.model.config import AUTO_LADDER, auto_preset, parameter_count, preset
-from rapt.train.report import OVERFIT_GAP_NATS, fit_report
+from rapt.train.report import OVERFIT_GAP_NATS, STILL_LEARNING_NATS, fit_report, learning_report
 
 # about 1.7 minutes of training data (10 episodes of 10 s at 50 Hz, 12 dimensions), trained the
 # same way for every model: short windows, validation every 25 updates
@@ -35,6 +35,41 @@ def test_the_fit_report_warns_with_the_numbers_only_above_the_threshold():
         assert text in bad["warning"]
     ok = fit_report(-0.5, -0.5 + 0.9 * OVERFIT_GAP_NATS, 4200, 0.02, 13_000, 84_000)
     assert "warning" not in ok
+
+
+def _history(vals, every=100):
+    return [{"update": every * (i + 1), "val_nll": v} for i, v in enumerate(vals)]
+
+
+def test_a_run_that_ends_while_validation_still_falls_says_so_with_the_numbers():
+    # the benchmark's dance monitor at 1500 updates (docs/bench.md): still falling at the end
+    falling = _history([0.6, 0.3, 0.2, 0.1, 0.04, -0.01, -0.09, -0.12, -0.2, -0.21, -0.24, -0.27,
+                        -0.33, -0.33, -0.35])  # fmt: skip
+    rep = learning_report(falling, 1500, stopped_early=False)
+    assert rep["val_nll_fall"] == pytest.approx(0.35 - 0.24) and rep["from_update"] == 1100
+    for text in ("-0.24 at update 1100", "-0.35 by update 1500", "--max-updates 3000"):
+        assert text in rep["note"]
+    # a plateau, an early stop, or too few evaluations to tell: no note
+    flat = _history([0.6, 0.2, 0.0, -0.1, -0.12, -0.13, -0.13, -0.14])
+    assert "note" not in learning_report(flat, 800, stopped_early=False)
+    assert learning_report(flat, 800, stopped_early=False)["val_nll_fall"] < STILL_LEARNING_NATS
+    assert "note" not in learning_report(falling, 1500, stopped_early=True)
+    assert learning_report(_history([0.5, 0.1]), 200, stopped_early=False) is None
+
+
+def test_a_model_trained_too_briefly_is_reported_as_still_learning(minutes_of_data):
+    pytest.importorskip("torch")
+    from rapt.cli._train_report import train_summary
+    from rapt.train.config import TrainConfig
+    from rapt.train.trainer import train_model
+
+    d = minutes_of_data
+    brief = {**MINUTES_CFG, "max_updates": 80, "eval_every": 10}
+    ck = train_model(d.train, d.val, preset("tiny", d.train.obs_dim), TrainConfig(**brief),
+                     progress=False)  # fmt: skip
+    learning = ck.train_config["fit"]["learning"]
+    assert learning["val_nll_fall"] > STILL_LEARNING_NATS and "--max-updates 160" in learning["note"]
+    assert any("still falling" in line for line in train_summary(ck.train_config, None, None))
 
 
 @pytest.fixture(scope="module")

@@ -86,7 +86,9 @@ def fit_line(fit: dict[str, Any]) -> str:
             f"(gap {fit['gap_nats']:.2f} nats per dimension per step; the warning is above "
             f"{fit['gap_threshold_nats']:g})")
     if "warning" in fit:
-        return f"{line}\n[bold yellow]warning:[/] {fit['warning']}"
+        line += f"\n[bold yellow]warning:[/] {fit['warning']}"
+    if "note" in fit.get("learning", {}):
+        line += f"\n[yellow]note:[/] {fit['learning']['note']}"
     return line
 
 

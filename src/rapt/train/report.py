@@ -72,3 +72,40 @@ def fit_report(train_nll: float, val_nll: float, train_steps: int, dt: float,
                 f"{w['name']} (training {w['train_nll']:.1f}, validation {w['val_nll']:.1f})"
                 for w in worst)  # fmt: skip
     return rep
+
+
+STILL_LEARNING_NATS = 0.05
+"""Validation NLL that fell by more than this (nats per dimension per step) over the last
+quarter of the updates, in a run that used all of them, is reported as a model still learning.
+
+Measured (docs/bench.md, "Design probe after run 8"): the dance monitor of the benchmark, 1500
+updates on 28 minutes of dancing, fell 0.11-0.13 over its last quarter (two training seeds).
+Trained to 6000 updates its validation NLL went from -0.35 to -0.80 (and was still falling, by
+0.11-0.16); on the dev sets it raised 2 false alarms in 2 hours of nominal dancing instead of 4,
+catching 80.1 % of faulted dances instead of 78.4 % (means of the two seeds)."""
+
+
+def learning_report(history: list[dict[str, Any]], max_updates: int,
+                    stopped_early: bool) -> dict[str, Any] | None:  # fmt: skip
+    """How much validation NLL fell over the last quarter of the updates: ``None`` when there are
+    fewer than three evaluations there; a ``note`` when training used every update (no early
+    stop) and the fall exceeds :data:`STILL_LEARNING_NATS`: a longer run gives a sharper model."""
+    start = 0.75 * max_updates
+    tail = [h for h in history if h["update"] >= start and math.isfinite(h["val_nll"])]
+    before = [h for h in history if h["update"] < start and math.isfinite(h["val_nll"])]
+    if len(tail) < 3 or not before:
+        return None
+    first = before[-1]
+    best = min(h["val_nll"] for h in tail)
+    fall = first["val_nll"] - best
+    rep: dict[str, Any] = {"from_update": int(first["update"]), "to_update": int(tail[-1]["update"]),
+                           "val_nll_fall": float(fall), "threshold_nats": STILL_LEARNING_NATS}
+    if not stopped_early and fall > STILL_LEARNING_NATS:
+        rep["note"] = (
+            f"validation NLL was still falling when training ended: {first['val_nll']:.2f} at "
+            f"update {first['update']}, {best:.2f} by update {tail[-1]['update']} (a fall of "
+            f"{fall:.2f} nats per dimension per step, above {STILL_LEARNING_NATS:g}); the model "
+            f"has not finished learning, and a longer run (--max-updates {2 * max_updates}) "
+            "gives a sharper monitor"
+        )
+    return rep

@@ -17,7 +17,7 @@ from rapt.errors import DataError
 from rapt.model.config import ModelConfig, parameter_count
 from rapt.model.network import RaptNet, gaussian_nll
 from rapt.train.config import TrainConfig
-from rapt.train.report import fit_report
+from rapt.train.report import fit_report, learning_report
 from rapt.train.state import load_state, save_state
 from rapt.train.windows import WindowSampler
 
@@ -205,6 +205,10 @@ def train_model(
     fit = fit_report(float(train_dims.mean()), float(val_dims.mean()), int(sampler.lengths.sum()),
                      train.dt, n_params, int(sampler.lengths.sum()) * train.obs_dim,
                      dims=(list(train.dim_names), train_dims, val_dims))
+    stopped_early = info["bad_evals"] >= cfg.patience
+    learning = learning_report(info["history"], cfg.max_updates, stopped_early)
+    if learning is not None:
+        fit["learning"] = learning
     weights = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in best.items()}
     return Checkpoint(
         model=model_cfg,
@@ -215,7 +219,7 @@ def train_model(
         action_names=train.action_names,
         dt=train.dt,
         history=info["history"],
-        train_config={**cfg.to_dict(), "device_used": str(device), "stopped_early": info["bad_evals"] >= cfg.patience,
+        train_config={**cfg.to_dict(), "device_used": str(device), "stopped_early": stopped_early,
                       "updates": info["update"], "best_val_nll": info["best_val"],
                       "threads_used": threads.n, "threads_reason": threads.reason, "fit": fit},
         channels=train.channels,
