@@ -82,7 +82,10 @@ Measured (docs/bench.md, "Design probe after run 8"): the dance monitor of the b
 updates on 28 minutes of dancing, fell 0.11-0.13 over its last quarter (two training seeds).
 Trained to 6000 updates its validation NLL went from -0.35 to -0.80 (and was still falling, by
 0.11-0.16); on the dev sets it raised 2 false alarms in 2 hours of nominal dancing instead of 4,
-catching 80.1 % of faulted dances instead of 78.4 % (means of the two seeds)."""
+catching 80.1 % of faulted dances instead of 78.4 % (means of the two seeds). The walking
+monitor, still falling by 0.09 at its 2000 updates, caught fewer faulted walks at 6000 (76.7 %
+against 84.7 %, one seed): a closer fit is not always a better detector, so the note says what
+it sees and leaves the choice to a measurement."""
 
 
 def learning_report(history: list[dict[str, Any]], max_updates: int,
@@ -105,7 +108,8 @@ def learning_report(history: list[dict[str, Any]], max_updates: int,
             f"validation NLL was still falling when training ended: {first['val_nll']:.2f} at "
             f"update {first['update']}, {best:.2f} by update {tail[-1]['update']} (a fall of "
             f"{fall:.2f} nats per dimension per step, above {STILL_LEARNING_NATS:g}); the model "
-            f"has not finished learning, and a longer run (--max-updates {2 * max_updates}) "
-            "gives a sharper monitor"
+            f"has not converged. A longer run (--max-updates {2 * max_updates}) fits nominal data "
+            "more closely, which can catch more faults or fewer: compare the two on faulted data "
+            "(rapt evaluate)"
         )
     return rep
