@@ -91,12 +91,12 @@ it sees and leaves the choice to a measurement."""
 def learning_report(history: list[dict[str, Any]], max_updates: int,
                     stopped_early: bool) -> dict[str, Any] | None:  # fmt: skip
     """How much validation NLL fell over the last quarter of the updates: ``None`` when there are
-    fewer than three evaluations there; a ``note`` when training used every update (no early
+    fewer than two evaluations there; a ``note`` when training used every update (no early
     stop) and the fall exceeds :data:`STILL_LEARNING_NATS`: a longer run gives a sharper model."""
     start = 0.75 * max_updates
     tail = [h for h in history if h["update"] >= start and math.isfinite(h["val_nll"])]
     before = [h for h in history if h["update"] < start and math.isfinite(h["val_nll"])]
-    if len(tail) < 3 or not before:
+    if len(tail) < 2 or not before:
         return None
     first = before[-1]
     best = min(h["val_nll"] for h in tail)
