@@ -54,3 +54,28 @@ def test_non_finite_training_data_is_refused(small_split):
     model = preset("tiny", bad.obs_dim, bad.action_dim)
     with pytest.raises(DataError, match="non-finite"):
         train_model(bad, small_split.val, model, _cfg(max_updates=5), progress=False)
+
+
+def test_fine_tuning_starts_from_the_checkpoint_and_keeps_its_normalisation(small_split):
+    from dataclasses import replace
+
+    from rapt.errors import ConfigError
+
+    model = preset("tiny", small_split.train.obs_dim, small_split.train.action_dim)
+    trained = train_model(small_split.train, small_split.val, model, _cfg(max_updates=150, patience=99),
+                          progress=False)  # fmt: skip
+    # another robot: the same channels, each read at 1.05 times the scale and offset by 0.05
+    def other(eps):
+        return replace(eps, obs=[1.05 * o + 0.05 for o in eps.obs])
+
+    fresh = train_model(other(small_split.calib), other(small_split.val), model,
+                        _cfg(max_updates=10, patience=99), progress=False)  # fmt: skip
+    tuned = train_model(other(small_split.calib), other(small_split.val), model,
+                        _cfg(max_updates=10, patience=99), progress=False, init=trained)  # fmt: skip
+    np.testing.assert_array_equal(tuned.obs_norm.mean, trained.obs_norm.mean)  # scores stay on its scale
+    assert not np.allclose(fresh.obs_norm.mean, trained.obs_norm.mean)
+    # ten updates from the trained weights are far ahead of ten from scratch
+    assert tuned.history[0]["val_nll"] < fresh.history[0]["val_nll"] - 0.3
+    with pytest.raises(ConfigError, match="fine-tuning needs the checkpoint's own model"):
+        train_model(other(small_split.calib), small_split.val, preset("small", small_split.train.obs_dim,
+                    small_split.train.action_dim), _cfg(max_updates=10), progress=False, init=trained)  # fmt: skip

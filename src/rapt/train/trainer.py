@@ -13,7 +13,7 @@ from rapt._threads import apply_threads, choose_threads
 from rapt.checkpoint import Checkpoint
 from rapt.data.episodes import Episodes
 from rapt.data.normalize import Normalizer
-from rapt.errors import DataError
+from rapt.errors import ConfigError, DataError
 from rapt.model.config import ModelConfig, parameter_count
 from rapt.model.network import RaptNet, gaussian_nll
 from rapt.train.config import TrainConfig
@@ -109,13 +109,19 @@ def train_model(
     out_dir: str | Path | None = None,
     resume: bool = False,
     progress: bool = True,
+    init: Checkpoint | None = None,
 ) -> Checkpoint:
     """Train on ``train``, early-stop on ``val``; returns an uncalibrated checkpoint of the best model.
 
     With ``out_dir`` the training state is saved at every validation pass, and ``resume=True``
     continues from it (same result as an uninterrupted run, up to floating-point reordering).
+    ``init`` fine-tunes a trained checkpoint instead: its weights are the start and its
+    normalisation is kept (``model_cfg`` must be its model), so scores stay on its scale.
     """
     cfg = cfg or TrainConfig()
+    if init is not None and (init.model != model_cfg or list(init.dim_names) != list(train.dim_names)):
+        raise ConfigError(f"{train.source}: fine-tuning needs the checkpoint's own model and "
+                          f"channels ({len(init.dim_names)} channels); pass its model config")
     train.check_finite()
     val.check_finite()
     dynamics = model_cfg.objective == "forward_dynamics"
@@ -126,8 +132,11 @@ def train_model(
     threads = choose_threads(cfg.threads, n_params)
     apply_threads(threads.n)
     rng = np.random.default_rng(cfg.seed)
-    obs_norm = Normalizer.fit(train.obs)
-    act_norm = Normalizer.fit(train.actions) if train.actions is not None else None
+    if init is not None:
+        obs_norm, act_norm = init.obs_norm, init.act_norm
+    else:
+        obs_norm = Normalizer.fit(train.obs)
+        act_norm = Normalizer.fit(train.actions) if train.actions is not None else None
     z, za = _normalised(train, obs_norm, act_norm)
     sampler = WindowSampler(z, za, dynamics, cfg.window, cfg.burn_in, cfg.start_fraction)
     vz, vza = _normalised(val, obs_norm, act_norm)
@@ -143,6 +152,8 @@ def train_model(
     device = resolve_device(cfg.device)
     amp = cfg.amp and device.type == "cuda"
     net = RaptNet(model_cfg).to(device)
+    if init is not None:
+        net.load_state_dict({k: torch.from_numpy(np.asarray(v)) for k, v in init.weights.items()})
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     best = {k: v.detach().clone() for k, v in net.state_dict().items()}
     info = {"update": 0, "best_val": math.inf, "bad_evals": 0, "history": []}
