@@ -10,7 +10,8 @@ minutes), 60 nominal runs and 75 faulted runs of each Protocol B domain (51011-5
 the 10 minutes) and the probe: the model fine-tuned (``train_model(init=...)``, its own
 normalisation kept) on the first 5 minutes with the next 100 s for early stopping, calibrated on
 the simulation calibration set, and its gates adapted on the last 5 minutes (``rest``) or on all
-10 (``all``, the fine-tuning minutes in-sample). Never run on a held-out split.
+10 (``all``, the fine-tuning minutes in-sample). ``--split test8`` scores the same on a held-out
+split's Protocol B sets (180 nominal and 150 faulted runs per domain), once.
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=3e-4)
     ap.add_argument("--updates", type=int, default=300)
     ap.add_argument("--domains", nargs="+", default=["shifted", "mjlab"])
+    ap.add_argument("--split", default="dev", help="dev (design) or a held-out split: its Protocol B "
+                    "sets (the calibration set is always the dev one, as in the benchmark)")
     args = ap.parse_args()
 
     from rapt.bench.false_alarms import VARIANTS, StudyConfig, load_set, plans
@@ -52,10 +55,11 @@ def main() -> None:
     from rapt.train.config import TrainConfig
     from rapt.train.trainer import train_model
 
-    dev = plans(StudyConfig(), "dev")
+    dev, split = plans(StudyConfig(), "dev"), plans(StudyConfig(), args.split)
 
     def load(name):
-        return load_set(name, dev[name], args.out / "data", 2, log=lambda *_: None)
+        plan = dev[name] if name == "calib" else split[name]
+        return load_set(name, plan, args.out / "data", 2, log=lambda *_: None)
 
     ck = Checkpoint.load(args.out / "checkpoint_cpu")
     gates, declared = VARIANTS["tail+cusum, declared envelope"]

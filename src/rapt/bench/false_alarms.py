@@ -73,14 +73,14 @@ DOMAINS: dict[str, dict[str, Any]] = {
 """Protocol B deployment domains: extra collect() settings of each."""
 DOMAIN_SEED_OFFSET = {"shifted": 11, "mjlab": 21}
 SPLIT_OFFSET = {"dev": 0, "test": 8_000, "test2": 8_100, "test3": 8_200, "test4": 8_300,
-                "test5": 8_400, "test6": 8_500, "test7": 8_600}
-"""Seed offsets of the splits. ``test`` to ``test7`` are held-out sets, each scored once
+                "test5": 8_400, "test6": 8_500, "test7": 8_600, "test8": 8_700}
+"""Seed offsets of the splits. ``test`` to ``test8`` are held-out sets, each scored once
 after the change it was made for (see docs/bench.md)."""
 
 
 def plans(cfg: StudyConfig, split: str) -> dict[str, dict[str, Any]]:
     """The sets of ``split``: name -> collect() keyword arguments. ``dev``: the design sets;
-    ``test`` to ``test7``: held-out sets with fresh seeds, one for each change measured
+    ``test`` to ``test8``: held-out sets with fresh seeds, one for each change measured
     after the previous held-out run."""
     if split not in SPLIT_OFFSET:
         from rapt.errors import ConfigError
