@@ -76,6 +76,12 @@ def test_fine_tuning_starts_from_the_checkpoint_and_keeps_its_normalisation(smal
     assert not np.allclose(fresh.obs_norm.mean, trained.obs_norm.mean)
     # ten updates from the trained weights are far ahead of ten from scratch
     assert tuned.history[0]["val_nll"] < fresh.history[0]["val_nll"] - 0.3
+    # a fine-tuning that only makes validation worse hands the checkpoint back unchanged
+    wrecked = train_model(other(small_split.calib), other(small_split.val), model,
+                          _cfg(max_updates=10, patience=99, lr=5.0), progress=False, init=trained)  # fmt: skip
+    assert wrecked.history[-1]["val_nll"] > wrecked.train_config["best_val_nll"]
+    for k, v in trained.weights.items():
+        np.testing.assert_array_equal(wrecked.weights[k], v, err_msg=k)
     with pytest.raises(ConfigError, match="fine-tuning needs the checkpoint's own model"):
         train_model(other(small_split.calib), small_split.val, preset("small", small_split.train.obs_dim,
                     small_split.train.action_dim), _cfg(max_updates=10), progress=False, init=trained)  # fmt: skip

@@ -116,7 +116,8 @@ def train_model(
     With ``out_dir`` the training state is saved at every validation pass, and ``resume=True``
     continues from it (same result as an uninterrupted run, up to floating-point reordering).
     ``init`` fine-tunes a trained checkpoint instead: its weights are the start and its
-    normalisation is kept (``model_cfg`` must be its model), so scores stay on its scale.
+    normalisation is kept (``model_cfg`` must be its model), so scores stay on its scale; its
+    weights come back unchanged unless validation NLL improves on theirs.
     """
     cfg = cfg or TrainConfig()
     if init is not None and (init.model != model_cfg or list(init.dim_names) != list(train.dim_names)):
@@ -158,6 +159,8 @@ def train_model(
     best = {k: v.detach().clone() for k, v in net.state_dict().items()}
     info = {"update": 0, "best_val": math.inf, "bad_evals": 0, "history": []}
     out = Path(out_dir) if out_dir is not None else None
+    if init is not None:  # fine-tuning keeps the checkpoint unless validation improves on it
+        info["best_val"] = evaluate_nll(net, val_data)
     if resume and out is not None:
         loaded = load_state(out, net, opt, rng)
         if loaded is not None:
