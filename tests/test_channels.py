@@ -116,11 +116,16 @@ def test_mirrors_pair_a_quadrupeds_legs_by_their_side_abbreviations():
         ChannelSpec("RR_calf_pos", "joint_pos", joint="RR_calf_joint", group="rear_right_leg"),
         ChannelSpec("lf_kfe", "joint_vel", joint="LF_KFE", group="front_left_leg"),
         ChannelSpec("rf_kfe", "joint_vel", joint="RF_KFE", group="front_right_leg"),
+        # a name says its side once: a later _r / _R is an axis (roll), not the other side
+        ChannelSpec("q_left_hip_r", "joint_pos", joint="left_hip_r", group="left_leg"),
+        ChannelSpec("q_right_hip_r", "joint_pos", joint="right_hip_r", group="right_leg"),
+        ChannelSpec("L_hip_R", "joint_vel", joint="L_hip_R", group="left_leg"),
+        ChannelSpec("R_hip_R", "joint_vel", joint="R_hip_R", group="right_leg"),
         # a front leg is never paired with a rear one, nor an abbreviation inside a word
         ChannelSpec("FLR_x", "joint_vel", joint="FLR_x", group="front_left_leg"),
         ChannelSpec("RLR_x", "joint_vel", joint="RLR_x", group="rear_right_leg"),
     ))  # fmt: skip
-    assert schema.mirrors().tolist() == [1, 0, 3, 2, 5, 4, -1, -1]
+    assert schema.mirrors().tolist() == [1, 0, 3, 2, 5, 4, 7, 6, 9, 8, -1, -1]
 
 
 def test_every_limb_channel_of_the_g1_has_its_mirror():

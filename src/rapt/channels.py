@@ -145,32 +145,30 @@ class ChannelSpec:
         return side_of(self.body_part)
 
 
-_SIDES = ("left", "right")
-
-
+_SIDE_WORDS = {"left": "right", "right": "left"}
 _SIDE_TOKENS = {"L": "R", "R": "L", "FL": "FR", "FR": "FL", "RL": "RR", "RR": "RL", "HL": "HR",
                 "HR": "HL", "LF": "RF", "RF": "LF", "LH": "RH", "RH": "LH"}  # fmt: skip
 """Legged-robot side abbreviations (``FL_hip`` on a Unitree, ``LF_HAA`` on an ANYmal, ``hip_L``),
-swapped only as a whole token between underscores, dots, dashes or the name's ends."""
-_SIDE_RE = re.compile(
-    "|".join(_SIDES) + r"|(?<![A-Za-z0-9])(?:" + "|".join(sorted(_SIDE_TOKENS, key=len, reverse=True))
-    + r")(?![A-Za-z0-9])", re.IGNORECASE)  # fmt: skip
+taken only as a whole token between underscores, dots, dashes or the name's ends."""
+_WORD_RE = re.compile("|".join(_SIDE_WORDS), re.IGNORECASE)
+_TOKEN_RE = re.compile(r"(?<![A-Za-z0-9])(?:" + "|".join(sorted(_SIDE_TOKENS, key=len, reverse=True))
+                       + r")(?![A-Za-z0-9])", re.IGNORECASE)  # fmt: skip
 
 
-def _swap_one(token: str) -> str:
-    if token.lower() in ("left", "right"):
-        swapped = "right" if token.lower() == "left" else "left"
-    else:
-        swapped = _SIDE_TOKENS[token.upper()]
+def _swap_case(token: str, swapped: str) -> str:
     if token.isupper():
         return swapped.upper()
     return swapped.capitalize() if token[0].isupper() else swapped.lower()
 
 
 def _swap_sides(name: str) -> str:
-    """``name`` with each side word swapped: ``left`` and ``right`` anywhere (keeping their case),
-    and a legged robot's side abbreviations (:data:`_SIDE_TOKENS`) as whole tokens."""
-    return _SIDE_RE.sub(lambda m: _swap_one(m.group()), name)
+    """``name`` naming the other side: every ``left`` / ``right`` swapped (keeping its case);
+    in a name without those words, its first side token (:data:`_SIDE_TOKENS`), since a name
+    says its side once and a later ``_r`` may be an axis (``hip_r``: roll)."""
+    out, n = _WORD_RE.subn(lambda m: _swap_case(m.group(), _SIDE_WORDS[m.group().lower()]), name)
+    if n:
+        return out
+    return _TOKEN_RE.sub(lambda m: _swap_case(m.group(), _SIDE_TOKENS[m.group().upper()]), name, count=1)
 
 
 _SPEC_KEYS = {f.name for f in fields(ChannelSpec)}
