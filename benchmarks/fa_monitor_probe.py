@@ -4,9 +4,9 @@
     python benchmarks/fa_monitor_probe.py --task dance --updates 1500 --seeds 0 1 --reference --out runs/fa_dance
     python benchmarks/fa_monitor_probe.py --task velocity --updates 2000 6000 --seeds 0 --out runs/fa
 
-Each (updates, seed) trains the benchmark's monitor (``cpu`` preset, forward dynamics, one
-thread) on the dev training set, the training seed also drawing the 15 % of validation
-episodes, and measures the tail-model gates with and without the CUSUM, on the declared
+Each (updates, seed) trains the benchmark's monitor (``rapt.bench.false_alarms._train``: ``cpu``
+preset, forward dynamics, one thread; seed 0 is the benchmark's own) on the dev training set,
+the training seed also drawing the 15 % of validation episodes, and measures the tail-model gates with and without the CUSUM, on the declared
 envelope, on the dev nominal and faulted sets: the design sets of docs/bench.md ("Design probe
 after run 8"), never a held-out split. Sets are collected into ``OUT/data`` (the benchmark's
 cache, so a later ``rapt bench false-alarms --out OUT`` reuses them); checkpoints go to
@@ -58,12 +58,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
 
-    from rapt.bench.false_alarms import VARIANTS, StudyConfig, load_set, plans, run_variant
+    from rapt.bench.false_alarms import VARIANTS, StudyConfig, _train, load_set, plans, run_variant
     from rapt.checkpoint import Checkpoint
-    from rapt.model import preset
     from rapt.monitor.scorer import Scorer
-    from rapt.train.config import TrainConfig
-    from rapt.train.trainer import train_model
 
     cfg = StudyConfig(task=args.task, protocol_b=False, **SIZES[args.task])
     dev = plans(cfg, "dev")
@@ -75,14 +72,8 @@ def main() -> None:
             name = f"{args.task}{'_reference' if args.reference else ''}_u{updates}_s{seed}"
             path = args.out / "probe" / name
             if not path.exists():
-                train = sets["train"]
-                perm = np.random.default_rng(seed).permutation(len(train))
-                n_val = max(1, int(round(0.15 * len(train))))
-                model = preset("cpu", train.obs_dim, train.action_dim, objective="forward_dynamics")
                 t0 = time.time()
-                ck = train_model(train.select(perm[n_val:]), train.select(perm[:n_val]), model,
-                                 TrainConfig(max_updates=updates, threads=1, seed=seed), progress=False)  # fmt: skip
-                ck.save(path)
+                _train(sets["train"], replace(cfg, max_updates=updates), seed=seed).save(path)
                 print(f"# {name}: trained in {time.time() - t0:.0f} s", flush=True)
             ck = Checkpoint.load(path)
             scorer = Scorer(ck)

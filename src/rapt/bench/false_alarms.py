@@ -327,16 +327,18 @@ def _write(out: Path, split: str, result: dict[str, Any]) -> None:
     (out / f"results_{split}.md").write_text(render(result))
 
 
-def _train(train: Episodes, cfg: StudyConfig):
+def _train(train: Episodes, cfg: StudyConfig, seed: int = 0):
+    """The study's monitor: ``cfg.preset``, forward dynamics, one thread; ``seed`` draws the 15 %
+    of validation episodes and seeds the training (the benchmark uses 0)."""
     from rapt.model import preset
     from rapt.train.config import TrainConfig
     from rapt.train.trainer import train_model
 
-    perm = np.random.default_rng(0).permutation(len(train))
+    perm = np.random.default_rng(seed).permutation(len(train))
     n_val = max(1, int(round(0.15 * len(train))))
     model = preset(cfg.preset, train.obs_dim, train.action_dim, objective="forward_dynamics")
     return train_model(train.select(perm[n_val:]), train.select(perm[:n_val]), model,
-                       TrainConfig(max_updates=cfg.max_updates, threads=1), progress=False)  # fmt: skip
+                       TrainConfig(max_updates=cfg.max_updates, threads=1, seed=seed), progress=False)  # fmt: skip
 
 
 def _jsonable(x: Any) -> Any:

@@ -92,7 +92,7 @@ def learning_report(history: list[dict[str, Any]], max_updates: int,
                     stopped_early: bool) -> dict[str, Any] | None:  # fmt: skip
     """How much validation NLL fell over the last quarter of the updates: ``None`` when there are
     fewer than two evaluations there; a ``note`` when training used every update (no early
-    stop) and the fall exceeds :data:`STILL_LEARNING_NATS`: a longer run gives a sharper model."""
+    stop) and the fall exceeds :data:`STILL_LEARNING_NATS`: the model has not converged."""
     start = 0.75 * max_updates
     tail = [h for h in history if h["update"] >= start and math.isfinite(h["val_nll"])]
     before = [h for h in history if h["update"] < start and math.isfinite(h["val_nll"])]
