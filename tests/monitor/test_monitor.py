@@ -156,6 +156,19 @@ def test_staleness_check_flags_a_frozen_sensor_and_a_stuck_clock(dynamics_dir, t
     assert v.is_anomaly and "stale" in v.data_quality
 
 
+def test_staleness_check_is_on_by_default_where_the_calibration_measured_it(dynamics_dir, test_set):
+    """A calibrated checkpoint's monitor flags a frozen channel unasked; check_staleness=False does not."""
+    ep = test_set[0]
+    frozen_obs = [np.r_[ep.obs[0][:1], ep.obs[t][1:]] for t in range(200)]
+    default = Monitor.from_checkpoint(dynamics_dir)
+    assert Monitor.from_checkpoint(dynamics_dir).calibration.staleness is not None
+    seen = [default.step(o, ep.actions[t]).data_quality for t, o in enumerate(frozen_obs)]
+    assert any(q and "frozen" in q for q in seen)
+    off = Monitor.from_checkpoint(dynamics_dir, check_staleness=False)
+    seen = [off.step(o, ep.actions[t]).data_quality for t, o in enumerate(frozen_obs)]
+    assert not any(q and "frozen" in q for q in seen)
+
+
 def test_persistence_and_latching_match_offline_and_hold_until_clear(dynamics_ckpt, test_set, tmp_path):
     """With 3-of-5 persistence and latching, streamed alarms follow the offline risk and stay raised."""
     from dataclasses import replace

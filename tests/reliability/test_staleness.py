@@ -137,3 +137,16 @@ def test_detects_the_synthetic_frozen_sensor_fault_without_false_alarms():
     for ep in frozen:
         t = first_flag(ep)
         assert t is not None and ep.onset <= t <= ep.onset + int(guard.limit_.max()) + 1
+
+
+def test_flags_of_a_whole_episode_match_streaming_it_step_by_step():
+    """guard.flags(obs) is the streamed guard from a reset: frozen steps after onset, none before."""
+    from rapt.data.synthetic import generate_oscillators
+
+    guard = StalenessGuard().fit(generate_oscillators(20, 4.0, seed=21))
+    ep = generate_oscillators(3, 4.0, "freeze", seed=23)[0]
+    guard.reset()
+    streamed = np.array([guard.step(x) is not None for x in ep.obs])
+    flags = guard.flags(ep.obs)
+    np.testing.assert_array_equal(flags, streamed)
+    assert flags.any() and not flags[: ep.onset].any()

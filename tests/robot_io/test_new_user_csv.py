@@ -386,3 +386,18 @@ def test_an_unset_imu_orientation_gives_no_numpy_warning():
         warnings.simplefilter("error")
         assert np.isnan(gravity_from_quat(np.zeros(4))).all()
         np.testing.assert_allclose(gravity_from_quat(np.array([1.0, 0, 0, 0])), [0, 0, -1])
+
+
+def test_score_catches_a_frozen_channel_by_default_and_no_staleness_turns_it_off(
+    osc_ckpt_dir, tmp_path
+):
+    """The staleness guard is on without a flag: a channel stuck from 3 s is a frozen input."""
+    eps = generate_oscillators(1, 8.0, seed=52)
+    eps.obs[0][150:, 1] = eps.obs[0][150, 1]
+    log = write_csv_log(eps, tmp_path / "frozen.csv")
+    on, off = tmp_path / "on.json", tmp_path / "off.json"
+    assert cli("score", osc_ckpt_dir, log, "--json", on).returncode == 0
+    assert cli("score", osc_ckpt_dir, log, "--json", off, "--no-staleness").returncode == 0
+    flagged = lambda p: json.loads(p.read_text())["gates"].get(  # noqa: E731
+        "data_quality", {}).get("anomalous_steps", 0)  # fmt: skip
+    assert flagged(on) > 100 and flagged(off) == 0

@@ -73,14 +73,15 @@ DOMAINS: dict[str, dict[str, Any]] = {
 """Protocol B deployment domains: extra collect() settings of each."""
 DOMAIN_SEED_OFFSET = {"shifted": 11, "mjlab": 21}
 SPLIT_OFFSET = {"dev": 0, "test": 8_000, "test2": 8_100, "test3": 8_200, "test4": 8_300,
-                "test5": 8_400, "test6": 8_500, "test7": 8_600, "test8": 8_700}
-"""Seed offsets of the splits. ``test`` to ``test8`` are held-out sets, each scored once
+                "test5": 8_400, "test6": 8_500, "test7": 8_600, "test8": 8_700,
+                "test9": 8_800}
+"""Seed offsets of the splits. ``test`` to ``test9`` are held-out sets, each scored once
 after the change it was made for (see docs/bench.md)."""
 
 
 def plans(cfg: StudyConfig, split: str) -> dict[str, dict[str, Any]]:
     """The sets of ``split``: name -> collect() keyword arguments. ``dev``: the design sets;
-    ``test`` to ``test8``: held-out sets with fresh seeds, one for each change measured
+    ``test`` to ``test9``: held-out sets with fresh seeds, one for each change measured
     after the previous held-out run."""
     if split not in SPLIT_OFFSET:
         from rapt.errors import ConfigError
@@ -184,11 +185,49 @@ def with_falls(metrics: dict[str, Any], streams: list, episodes: Episodes,
                 poisson_upper(events, hours, config.confidence) if hours else None}  # fmt: skip
 
 
+_FLAGS: dict[tuple[int, str], tuple[Episodes, list[np.ndarray]]] = {}
+"""Staleness flags of a set under one fitted guard (every gate variant shares its guard)."""
+
+
+def with_staleness(streams: list[dict[str, np.ndarray]], eps: Episodes,
+                   staleness: dict[str, Any] | None) -> list[dict[str, np.ndarray]]:  # fmt: skip
+    """``streams`` with the staleness guard the deployed :class:`~rapt.monitor.monitor.Monitor`
+    runs by default (``staleness``: the calibration's fitted guard; None: left as they are): a
+    ``staleness`` risk per step (2 where a channel is frozen, else 0) folded into ``risk``."""
+    if staleness is None:
+        return streams
+    from rapt.monitor.staleness import StalenessGuard
+
+    key = (id(eps), json.dumps(staleness, sort_keys=True))
+    if key not in _FLAGS:
+        guard = StalenessGuard.from_dict(staleness)
+        _FLAGS[key] = (eps, [guard.flags(o) for o in eps.obs])
+    for s, flag in zip(streams, _FLAGS[key][1]):
+        s["staleness"] = np.where(flag[: len(s["risk"])], 2.0, 0.0)
+        s["gate_risk"] = s["risk"]
+        s["risk"] = np.maximum(s["risk"], s["staleness"])
+    return streams
+
+
+def _gates_only(streams: list[dict[str, np.ndarray]], eps: Episodes, cal) -> dict[str, Any]:
+    """The same row without the staleness guard: false-alarm events and faults caught."""
+    from rapt.calibrate.alarms import count_alarms
+
+    risk = [s.get("gate_risk", s["risk"]) for s in streams]
+    nom = [{"risk": r} for r, y in zip(risk, eps.labels) if y == 0]
+    fau = [max(int(o), 0) for o, y in zip(eps.onsets, eps.labels) if y == 1]
+    caught = [bool((r[o:] > 1.0).any()) for r, o in
+              zip([r for r, y in zip(risk, eps.labels) if y == 1], fau)]  # fmt: skip
+    return {"false_alarm_events": count_alarms(nom, eps.dt, cal.config.event_gap_s).events,
+            "caught_after_onset": float(np.mean(caught)) if caught else float("nan")}
+
+
 def _metrics(cal, tr: list, eps: Episodes) -> dict[str, Any]:
     from rapt.evaluate.report import deployment_metrics
 
-    streams = cal.stream(tr)
-    return with_falls(deployment_metrics(streams, eps, cal), streams, eps, cal.config)
+    streams = with_staleness(cal.stream(tr), eps, cal.staleness)
+    out = with_falls(deployment_metrics(streams, eps, cal), streams, eps, cal.config)
+    return {**out, "gates_only": _gates_only(streams, eps, cal)}
 
 
 def run_variant(ckpt, calib: Episodes, traces: dict[str, tuple[Episodes, list]], cfg: GateConfig,
@@ -261,6 +300,7 @@ def protocol_b_online(ckpt, deploy: Episodes, sets: dict[str, tuple[Episodes, li
     for kind, i in order:
         trace = sets[kind][1][i]
         s = online.calibration.stream([trace])[0]
+        with_staleness([s], sets[kind][0].select([i]), online.calibration.staleness)
         streams[kind][i] = s
         taken[kind] += online.offer(trace, s)
     cal = online.calibration
@@ -302,7 +342,8 @@ def run_study(out: Path, cfg: StudyConfig, split: str = "dev", log=print) -> dic
 
     log(f"scoring {split} sets")
     scored = {k: (sets[k], traces_of(k)) for k in ("nominal", "faulted")}
-    result: dict[str, Any] = {"split": split, "config": cfg.__dict__, "variants": {}}
+    result: dict[str, Any] = {"split": split, "config": cfg.__dict__, "staleness_guard": True,
+                              "variants": {}}
     for name, (gc, declared) in VARIANTS.items():
         log(f"variant {name}")
         result["variants"][name] = run_variant(ckpt, calib, scored, gc, declared, cfg.target_per_hour)
@@ -367,6 +408,9 @@ def render(result: dict[str, Any]) -> str:
              "| nominal falls: alarms ≤ 3 s before | without those: per h (95 % bound) "
              "| caught, all faulted | caught, survived | obs. scaling caught |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    if result.get("staleness_guard"):
+        lines[1:1] = ["", "Every row is the monitor as it deploys by default: its gates and the "
+                      "staleness guard (frozen channels)."]
     for name, v in result["variants"].items():
         n, f, c = v["nominal"], v["faulted"], v["calibration"]
         scaling = f["per_fault_caught"].get("obs_scaling", {}).get("caught")
@@ -378,8 +422,13 @@ def render(result: dict[str, Any]) -> str:
         )
     lines += ["", "Per fault category (default gates: caught after the onset):", "",
               "| fault | episodes | caught |", "|---|---:|---:|"]  # fmt: skip
-    for k, r in result["variants"][DEFAULT_VARIANT]["faulted"]["per_fault_caught"].items():
+    default = result["variants"][DEFAULT_VARIANT]
+    for k, r in default["faulted"]["per_fault_caught"].items():
         lines.append(f"| {k} | {r['episodes']} | {r['caught']:.2f} |")
+    gates = default["nominal"].get("false_alarms_by_gate")
+    if gates:
+        lines += ["", "False alarms of the default gates, by deciding gate: "
+                  + ", ".join(f"{g} {n}" for g, n in sorted(gates.items()))]
     for domain, rows in result.get("protocol_b", {}).items():
         if "nominal" not in next(iter(rows.values()), {}):  # results of earlier versions
             continue

@@ -41,8 +41,9 @@ def count_events(alarm: np.ndarray, gap: int) -> int:
 
 
 def deciding_gate(stream: Mapping[str, np.ndarray], t: int) -> str:
-    """The gate with the highest risk at step ``t`` of a streamed episode."""
-    return max(GATES, key=lambda g: stream[g][t])
+    """The gate with the highest risk at step ``t`` of a streamed episode (``staleness`` too,
+    where the stream has the staleness guard's flags)."""
+    return max((g for g in (*GATES, "staleness") if g in stream), key=lambda g: stream[g][t])
 
 
 def poisson_upper(count: int, exposure: float, confidence: float = 0.95) -> float:

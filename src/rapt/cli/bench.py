@@ -136,7 +136,7 @@ def false_alarms(
                              help="Output directory (data cached in OUT/data)."),
     task: str = typer.Option("velocity", help="G1 task: velocity or dance."),
     split: str = typer.Option("dev", help="dev: the sets design decisions are made on; test: the "
-                              "held-out sets (10 h of nominal walking), scored once at the end; test2 to test8: further held-out "
+                              "held-out sets (10 h of nominal walking), scored once at the end; test2 to test9: further held-out "
                               "sets with fresh seeds, one for each later change."),
     preset: str = typer.Option("cpu", help="RAPT network size."),
     target_per_hour: float = typer.Option(0.1, help="False alarms per hour to calibrate for."),

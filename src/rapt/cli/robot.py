@@ -31,7 +31,9 @@ def _write_json(path: Path, obj) -> None:
 
 
 START_HELP = "Seconds from the log start (the first message on any mapped topic)."
-STALENESS_HELP = "Also alarm on a channel frozen longer than in any nominal calibration data."
+STALENESS_HELP = ("Alarm on a channel frozen longer than in any nominal calibration data, or a "
+                  "timestamp that does not advance (default: on where the calibration measured "
+                  "it).")
 MAX_GAPS_SHOWN = 10
 
 
@@ -107,7 +109,7 @@ def score(
     warn_risk: float = typer.Option(0.7, help="Risk from which /rapt/status says WARN."),
     start: float | None = typer.Option(None, help=START_HELP),
     end: float | None = typer.Option(None, help=START_HELP),
-    staleness: bool = typer.Option(False, help=STALENESS_HELP),
+    staleness: bool | None = typer.Option(None, "--staleness/--no-staleness", help=STALENESS_HELP),
 ) -> None:
     """Score a robot log; write its verdicts back into MCAP (risk, gates, scores, DiagnosticStatus)."""
     from rapt.robot_io.score import score_log
@@ -217,7 +219,7 @@ def monitor(
     ),
     start: float | None = typer.Option(None, help=START_HELP),
     end: float | None = typer.Option(None, help=START_HELP),
-    staleness: bool = typer.Option(False, help=STALENESS_HELP),
+    staleness: bool | None = typer.Option(None, "--staleness/--no-staleness", help=STALENESS_HELP),
     max_events: int = typer.Option(20, help="Print at most this many alarm events."),
 ) -> None:
     """Replay a log step by step through the streaming monitor, optionally live in rerun.

@@ -184,7 +184,7 @@ class Monitor:
     """
 
     def __init__(
-        self, batch: BatchMonitor, check_staleness: bool = False, backend: str = "auto",
+        self, batch: BatchMonitor, check_staleness: bool | None = None, backend: str = "auto",
         check_latency: bool = False,
     ) -> None:
         if batch.num_envs != 1:
@@ -193,6 +193,8 @@ class Monitor:
         self.dim_names = batch.dim_names
         self.calibration = batch.calibration
         self._guard = None
+        if check_staleness is None:  # on wherever the calibration measured its nominal runs
+            check_staleness = batch.calibration.staleness is not None
         if check_staleness:
             from rapt.monitor.staleness import StalenessGuard
 
@@ -251,13 +253,15 @@ class Monitor:
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | os.PathLike, check_staleness: bool = False, backend: str = "auto",
+        cls, path: str | os.PathLike, check_staleness: bool | None = None, backend: str = "auto",
         check_latency: bool = False,
     ) -> Monitor:
         """Load a calibrated checkpoint directory (see :mod:`rapt.checkpoint`) or exported ``.onnx``.
 
         With ``check_staleness`` a channel frozen for longer than in any nominal calibration
-        episode, or a timestamp that does not advance, is flagged as a data-quality anomaly.
+        episode, or a timestamp that does not advance, is flagged as a data-quality anomaly;
+        ``None`` (default) turns it on wherever the calibration has the statistics (every
+        ``rapt calibrate`` and adaptation fits them), ``False`` turns it off.
         With ``check_latency`` a reading that replays an earlier one on every sensor channel (a
         stalled state estimate: :mod:`rapt.monitor.latency`) is flagged on the step it arrives,
         and :attr:`latency_lag` says how late the input is. Only for streams sampled at the

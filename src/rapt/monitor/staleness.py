@@ -234,6 +234,12 @@ class StalenessGuard:
             )
         return reason
 
+    def flags(self, obs: np.ndarray) -> np.ndarray:
+        """(T,) bool: the steps of one whole episode ``obs`` (T, D) this guard flags, streamed
+        from a reset as the monitor would (no timestamps)."""
+        self.reset()
+        return np.array([self.step(x) is not None for x in np.asarray(obs)], dtype=bool)
+
     def _steady_frozen(self, over: np.ndarray) -> np.ndarray | bool:
         """Which steady channels past their limit count as frozen (module docstring)."""
         cand = over & self._steady

@@ -285,12 +285,13 @@ def score_log(
     max_gap_ms: float | None = None,
     start_s: float | None = None,
     end_s: float | None = None,
-    check_staleness: bool = False,
+    check_staleness: bool | None = None,
 ) -> ScoredLog:
     """Score ``log``; with ``out`` write the annotated MCAP (input channels + rapt topics).
 
     ``check_staleness``: also flag a channel frozen for longer than in any nominal calibration
-    data (a stuck driver republishing its last value), see :mod:`rapt.monitor.staleness`.
+    data (a stuck driver republishing its last value), see :mod:`rapt.monitor.staleness`;
+    ``None`` (default): wherever the calibration has the statistics, ``False``: never.
     """
     ckpt = Checkpoint.load(checkpoint)
     res = load_log(log, ckpt, mapping, max_gap_ms, start_s, end_s)
