@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import time
+import weakref
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -185,28 +186,32 @@ def with_falls(metrics: dict[str, Any], streams: list, episodes: Episodes,
                 poisson_upper(events, hours, config.confidence) if hours else None}  # fmt: skip
 
 
-_FLAGS: dict[tuple[int, str], tuple[Episodes, list[np.ndarray]]] = {}
-"""Staleness flags of a set under one fitted guard (every gate variant shares its guard)."""
+_FLAGS: dict[tuple[int, str], tuple[weakref.ref, list[np.ndarray]]] = {}
+"""Staleness flags of a set under one fitted guard: every gate variant shares its guard."""
+
+
+def _flags(eps: Episodes, staleness: dict[str, Any]) -> list[np.ndarray]:
+    from rapt.evaluate.report import staleness_flags
+
+    key = (id(eps), json.dumps(staleness, sort_keys=True))
+    hit = _FLAGS.get(key)
+    if hit is None or hit[0]() is not eps:
+        for k in [k for k, (ref, _) in _FLAGS.items() if ref() is None]:
+            del _FLAGS[k]  # sets no longer alive
+        hit = _FLAGS[key] = (weakref.ref(eps), staleness_flags(eps, staleness))
+    return hit[1]
 
 
 def with_staleness(streams: list[dict[str, np.ndarray]], eps: Episodes,
                    staleness: dict[str, Any] | None) -> list[dict[str, np.ndarray]]:  # fmt: skip
     """``streams`` with the staleness guard the deployed :class:`~rapt.monitor.monitor.Monitor`
-    runs by default (``staleness``: the calibration's fitted guard; None: left as they are): a
-    ``staleness`` risk per step (2 where a channel is frozen, else 0) folded into ``risk``."""
+    runs by default (``staleness``: the calibration's fitted guard; None: left as they are), see
+    :func:`rapt.evaluate.report.with_staleness`."""
     if staleness is None:
         return streams
-    from rapt.monitor.staleness import StalenessGuard
+    from rapt.evaluate.report import with_staleness as fold
 
-    key = (id(eps), json.dumps(staleness, sort_keys=True))
-    if key not in _FLAGS:
-        guard = StalenessGuard.from_dict(staleness)
-        _FLAGS[key] = (eps, [guard.flags(o) for o in eps.obs])
-    for s, flag in zip(streams, _FLAGS[key][1]):
-        s["staleness"] = np.where(flag[: len(s["risk"])], 2.0, 0.0)
-        s["gate_risk"] = s["risk"]
-        s["risk"] = np.maximum(s["risk"], s["staleness"])
-    return streams
+    return fold(streams, _flags(eps, staleness))
 
 
 def _gates_only(streams: list[dict[str, np.ndarray]], eps: Episodes, cal) -> dict[str, Any]:

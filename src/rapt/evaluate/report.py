@@ -13,10 +13,37 @@ from rapt.evaluate.metrics import auroc, confusion, detection_delay, safety_scor
 from rapt.monitor.scorer import Scorer
 
 
-def episode_streams(ckpt: Checkpoint, episodes: Episodes) -> list[dict[str, np.ndarray]]:
-    """Per-step risk and per-gate risks of each episode, as the streaming monitor computes them."""
+def staleness_flags(episodes: Episodes, staleness: dict[str, Any]) -> list[np.ndarray]:
+    """(T_i,) bool per episode: the steps a fitted staleness guard (``Calibration.staleness``)
+    flags, each episode streamed from a reset (:class:`rapt.monitor.staleness.StalenessGuard`)."""
+    from rapt.monitor.staleness import StalenessGuard
+
+    guard = StalenessGuard.from_dict(staleness)
+    return [guard.flags(o) for o in episodes.obs]
+
+
+def with_staleness(streams: list[dict[str, np.ndarray]],
+                   flags: list[np.ndarray]) -> list[dict[str, np.ndarray]]:  # fmt: skip
+    """``streams`` (of :meth:`Calibration.stream`) with the staleness guard's ``flags`` folded in,
+    as the streaming :class:`~rapt.monitor.monitor.Monitor` runs it by default: a ``staleness``
+    risk per step (2 where a channel is frozen, else 0) in ``risk``; the gates' own risk stays
+    as ``gate_risk``. Updated in place and returned."""
+    for s, flag in zip(streams, flags):
+        s["staleness"] = np.where(flag[: len(s["risk"])], 2.0, 0.0)
+        s["gate_risk"] = s["risk"]
+        s["risk"] = np.where(s["staleness"] > 0, np.maximum(s["risk"], 2.0), s["risk"])
+    return streams
+
+
+def episode_streams(ckpt: Checkpoint, episodes: Episodes,
+                    staleness: bool = True) -> list[dict[str, np.ndarray]]:  # fmt: skip
+    """Per-step risk and per-gate risks of each episode, as the streaming monitor computes them:
+    with the staleness guard wherever the calibration has it (``staleness=False``: gates only)."""
     cal = ckpt.require_calibration()
-    return cal.stream(Scorer(ckpt).score_episodes(episodes))
+    streams = cal.stream(Scorer(ckpt).score_episodes(episodes))
+    if staleness and cal.staleness is not None:
+        with_staleness(streams, staleness_flags(episodes, cal.staleness))
+    return streams
 
 
 def episode_risks(ckpt: Checkpoint, episodes: Episodes) -> list[np.ndarray]:
@@ -74,7 +101,7 @@ def evaluate(ckpt: Checkpoint, episodes: Episodes, fpr: float = 0.005) -> dict[s
     """Step and episode AUROC, Safety Score, detection delay, confusion at the calibrated point,
     and the deployment figures of :func:`deployment_metrics`."""
     cal = ckpt.require_calibration()
-    streams = cal.stream(Scorer(ckpt).score_episodes(episodes))
+    streams = episode_streams(ckpt, episodes)
     risks = [r["risk"] for r in streams]
     peak = np.array([r.max() for r in risks])
     labels = episodes.labels
