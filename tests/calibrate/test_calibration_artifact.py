@@ -152,3 +152,21 @@ def test_poisson_bound_is_exact_and_adds_over_folds():
     s = a + b
     assert (s.events, s.hours, s.events_by_gate) == (3, 2.0, {"local": 2, "cusum": 1})
     assert s.upper_bound == pytest.approx(poisson_upper(3, 2.0))
+
+
+def test_the_summary_says_what_the_staleness_guard_watches():
+    from dataclasses import replace
+
+    from rapt.data.synthetic import generate_oscillators
+    from rapt.monitor.staleness import StalenessGuard
+
+    cal = Checkpoint.load(PER_HOUR).calibration
+    eps = generate_oscillators(6, 4.0, seed=3)
+    eps.obs[0][:, 0] = eps.obs[1][:, 0] = 1.0  # constant on every episode: never flagged
+    for o in eps.obs[2:]:
+        o[:, 0] = 1.0
+    guard = StalenessGuard().fit(eps).to_dict()
+    d = len(guard["max_run"])
+    (line,) = [ln for ln in summary_lines(replace(cal, staleness=guard)) if "staleness" in ln]
+    assert f"{d - 1} of {d} channel(s) watched" in line and "1 constant in calibration" in line
+    assert not any("staleness" in ln for ln in summary_lines(replace(cal, staleness=None)))

@@ -47,6 +47,18 @@ def deployment_line(dep: DeploymentReport) -> str:
             f"{dep.target_per_hour:g} per hour")  # fmt: skip
 
 
+def staleness_line(staleness: dict) -> str:
+    """What the staleness guard the monitor runs by default watches (its fitted statistics)."""
+    exempt = sum(bool(e) for e in staleness.get("exempt", []))
+    noisy = staleness.get("noisy")
+    n = len(staleness.get("max_run", []))
+    kinds = "" if noisy is None else (
+        f": {sum(bool(x) for x in noisy)} noisy, {n - exempt - sum(bool(x) for x in noisy)} steady")
+    return (f"staleness guard (on by default, --no-staleness turns it off): {n - exempt} of {n} "
+            f"channel(s) watched for a frozen value{kinds}"
+            + (f"; {exempt} constant in calibration, never flagged" if exempt else ""))
+
+
 def summary_lines(calib: Calibration) -> list[str]:
     """The calibration's headline: data used, gates, the promised rate and what held-out data
     (and robot logs) showed, then its notes and warnings."""
@@ -83,6 +95,8 @@ def summary_lines(calib: Calibration) -> list[str]:
                          + f"), {off} without a range limit")  # fmt: skip
     elif math.isfinite(calib.risk_scale) and calib.risk_scale != 1.0:
         lines.append(f"risk scale {calib.risk_scale:.3f}")
+    if calib.staleness is not None:
+        lines.append(staleness_line(calib.staleness))
     if rep.far is not None:
         f = rep.far
         lines.append(f"episode false-alarm rate {f.achieved:.4f} on {f.episodes} held-out "
@@ -96,4 +110,4 @@ def summary_lines(calib: Calibration) -> list[str]:
     return lines
 
 
-__all__ = ["deployment_line", "describe_gates", "summary_lines"]
+__all__ = ["deployment_line", "describe_gates", "staleness_line", "summary_lines"]
