@@ -4,7 +4,8 @@ Run: ``python benchmarks/bench_core.py [--preset paper] [--steps 3000] [--only s
 figure has a reference measured in the same run on the same weights and inputs, so ratios are
 comparable across machines:
 
-- streaming step: the torch-free monitor (``Monitor.step``, one thread) with its fused numba kernel
+- streaming step: the torch-free monitor (``Monitor.step``, one thread, the staleness guard on as
+  by default) with its fused numba kernel
   and with the numpy reference backend, vs the same network stepped by torch eager (``RaptNet``
   with T=1), by an onnxruntime session of the exported model (one thread), and two
   weight-streaming floors: the same chain of matrix-vector products over the same weights into
@@ -39,7 +40,9 @@ from rapt.checkpoint import Checkpoint  # noqa: E402
 from rapt.data.normalize import Normalizer  # noqa: E402
 from rapt.model import parameter_count, preset  # noqa: E402
 from rapt.model.network import RaptNet, gaussian_nll  # noqa: E402
+from rapt.data import Episodes  # noqa: E402
 from rapt.monitor import BatchMonitor, Monitor, Scorer  # noqa: E402
+from rapt.monitor.staleness import StalenessGuard  # noqa: E402
 
 D, A = 96, 29
 
@@ -55,6 +58,9 @@ def _checkpoint(name: str) -> tuple[Checkpoint, RaptNet]:
     rng = np.random.default_rng(0)
     traces = [(rng.normal(size=(100, D)), rng.normal(size=(100, D)), np.ones(100, bool))]
     cal = fit_calibration(traces, ckpt.dim_names, GateConfig())
+    # the staleness guard every calibration fits, so the streamed rows time the default monitor
+    nominal = Episodes([traces[0][1].astype(np.float32)], ckpt.dim_names, dt=0.02)
+    cal.staleness = StalenessGuard().fit(nominal).to_dict()
     return ckpt.with_calibration(cal.to_dict()), net
 
 

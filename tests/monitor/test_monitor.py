@@ -169,6 +169,29 @@ def test_staleness_check_is_on_by_default_where_the_calibration_measured_it(dyna
     assert not any(q and "frozen" in q for q in seen)
 
 
+def test_batch_monitor_flags_the_frozen_environment_alone_as_the_single_monitor_does(dynamics_dir,
+                                                                                    test_set):  # fmt: skip
+    """check_staleness on three environments: only the one with a stuck channel is flagged, on the
+    same steps as the single-robot monitor; a reset clears its counters."""
+    from rapt.monitor.monitor import BatchMonitor
+
+    eps = [test_set[i] for i in range(3)]
+    obs = np.stack([e.obs[:200] for e in eps])  # (3, 200, D)
+    obs[1, 50:, 0] = obs[1, 50, 0]
+    act = np.stack([e.actions[:200] for e in eps])
+    batch = BatchMonitor.from_checkpoint(dynamics_dir, num_envs=3, check_staleness=True)
+    flagged = np.array([[bool(r and "frozen" in r) for r in batch.step(obs[:, t], act[:, t]).reason]
+                        for t in range(200)])  # fmt: skip
+    assert not flagged[:, [0, 2]].any() and flagged[:, 1].any()
+    single = Monitor.from_checkpoint(dynamics_dir)
+    alone = [bool(single.step(obs[1, t], act[1, t]).data_quality) for t in range(200)]
+    assert flagged[:, 1].tolist() == alone
+    batch.reset(np.array([False, True, False]))
+    v = batch.step(obs[:, 199], act[:, 199])
+    assert v.reason[1] is None and not v.is_anomaly[1]
+    assert BatchMonitor.from_checkpoint(dynamics_dir, num_envs=3).staleness is None
+
+
 def test_persistence_and_latching_match_offline_and_hold_until_clear(dynamics_ckpt, test_set, tmp_path):
     """With 3-of-5 persistence and latching, streamed alarms follow the offline risk and stay raised."""
     from dataclasses import replace

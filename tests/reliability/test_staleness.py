@@ -150,3 +150,30 @@ def test_flags_of_a_whole_episode_match_streaming_it_step_by_step():
     flags = guard.flags(ep.obs)
     np.testing.assert_array_equal(flags, streamed)
     assert flags.any() and not flags[: ep.onset].any()
+
+
+def test_the_compiled_guard_flags_the_same_steps_as_the_numpy_reference():
+    """The fused backend's guard (numba) against the numpy one, on noisy and steady (rounded)
+    channels, frozen singly and all at once, across resets."""
+    pytest.importorskip("numba")
+    from rapt.data.synthetic import generate_oscillators
+
+    def rounded(eps):
+        for o in eps.obs:
+            o[:, :3] = np.round(o[:, :3], 1)  # steady: quantised, recurring levels
+        return eps
+
+    fit = rounded(generate_oscillators(20, 4.0, seed=21))
+    ref = StalenessGuard().fit(fit)
+    fast = StalenessGuard().fit(fit)
+    fast.use_kernel()
+    assert ref.noisy_[:3].sum() == 0 and ref.noisy_[3:].any()
+    cases = rounded(generate_oscillators(6, 4.0, "freeze", seed=23))
+    cases.obs[0][80:, 1] = cases.obs[0][80, 1]  # one steady channel stuck while the rest move
+    cases.obs[1][60:] = cases.obs[1][60]  # everything frozen
+    flagged = 0
+    for o in cases.obs:
+        a, b = ref.flags(o), fast.flags(o)
+        np.testing.assert_array_equal(a, b)
+        flagged += int(a.sum())
+    assert flagged > 0

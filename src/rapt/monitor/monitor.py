@@ -54,7 +54,8 @@ class BatchVerdict:
 class BatchMonitor:
     """Monitor N parallel environments, with per-environment resets."""
 
-    def __init__(self, scorer: Scorer, calibration: Calibration, num_envs: int = 1) -> None:
+    def __init__(self, scorer: Scorer, calibration: Calibration, num_envs: int = 1,
+                 check_staleness: bool = False) -> None:
         self.scorer = scorer
         self.calibration = calibration
         self.num_envs = num_envs
@@ -67,10 +68,22 @@ class BatchMonitor:
         self._adims = scorer.cfg.action_dim if scorer.dynamics else 0
         self._safe_obs = scorer.mean.astype(np.float32)
         self._safe_act = scorer.a_mean if scorer.a_mean is not None else None
+        self.staleness = None
+        """With ``check_staleness``: the staleness guard streaming every environment (a channel
+        frozen for longer than in nominal calibration alarms, with the reason); else None."""
+        if check_staleness:
+            from rapt.monitor.staleness import StalenessGuard
+
+            if calibration.staleness is None:
+                raise NotFittedError("calibration has no staleness statistics; run 'rapt calibrate' again")
+            self.staleness = StalenessGuard.from_dict(calibration.staleness).for_streams(num_envs)
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike, num_envs: int = 1) -> BatchMonitor:
-        """Load a calibrated checkpoint directory, or an exported ``.onnx`` (onnxruntime backend)."""
+    def from_checkpoint(cls, path: str | os.PathLike, num_envs: int = 1,
+                        check_staleness: bool = False) -> BatchMonitor:
+        """Load a calibrated checkpoint directory, or an exported ``.onnx`` (onnxruntime backend).
+        ``check_staleness``: also run the staleness guard on every environment (the single-robot
+        :class:`Monitor` runs it by default)."""
         if str(path).endswith(".onnx"):
             from rapt.monitor.scorer import OnnxScorer
 
@@ -79,15 +92,17 @@ class BatchMonitor:
             if cal is None:
                 raise NotFittedError(f"{path}: exported from an uncalibrated checkpoint; "
                                      "calibrate it and export again")
-            return cls(scorer, Calibration.from_dict(cal), num_envs)
+            return cls(scorer, Calibration.from_dict(cal), num_envs, check_staleness)
         ckpt = Checkpoint.load(path)
-        return cls(Scorer(ckpt), ckpt.require_calibration(path), num_envs)
+        return cls(Scorer(ckpt), ckpt.require_calibration(path), num_envs, check_staleness)
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Reset all streams, or those where ``mask`` (N,) is True (state, warm-up, alarms)."""
         sel = slice(None) if mask is None else np.asarray(mask, bool)
         self.state.reset(None if mask is None else sel)
         self.rule_state.reset(sel)
+        if self.staleness is not None:
+            self.staleness.reset(mask)
 
     def clear(self, mask: np.ndarray | None = None) -> None:
         """Clear latched alarms (all streams, or where ``mask`` is True); the state is kept."""
@@ -158,6 +173,11 @@ class BatchMonitor:
         self.last_decision = dec
         """The last step's full :class:`rapt.calibrate.rule.Decision` (per-dimension risks)."""
         alarm, risk = dec.alarm, dec.risk
+        if self.staleness is not None:
+            stale = self.staleness.step_batch(obs, active=~bad)
+            if any(stale):
+                alarm = alarm | np.array([r is not None for r in stale])
+                reasons = [r or q for r, q in zip(reasons, stale)]
         return BatchVerdict(
             is_anomaly=alarm,
             risk=risk,
@@ -206,6 +226,8 @@ class Monitor:
             self._latency = _latency_detector(batch)
         self._fused = None
         self.backend = self._start_backend(backend)
+        if self.backend == "fused" and self._guard is not None:
+            self._guard.use_kernel()
 
     def _start_backend(self, backend: str) -> str:
         if backend not in BACKENDS:

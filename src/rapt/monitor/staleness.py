@@ -113,7 +113,9 @@ class StalenessGuard:
     """Flags frozen channels and non-advancing timestamps in one stream of observations.
 
     Use: ``guard = StalenessGuard().fit(nominal)``, then per step ``reason = guard.step(obs, ts)``
-    (``None`` when fine) and ``guard.reset()`` at every new episode.
+    (``None`` when fine) and ``guard.reset()`` at every new episode. For N robots at once,
+    ``guard.for_streams(N)`` and per step ``reasons = guard.step_batch(obs)`` with ``obs`` (N, D)
+    (no timestamps), ``reset(mask)`` per environment.
 
     Args:
         margin: a channel is frozen once unchanged for more than ``margin * max_run_ + extra_steps``.
@@ -132,8 +134,8 @@ class StalenessGuard:
         self.margin = float(margin)
         self.extra_steps = int(extra_steps)
         self.atol = float(atol)
-        self.frozen = np.zeros(0, bool)
-        """(D,) channels flagged at the last step."""
+        self._n = 1
+        self._frozen = np.zeros((1, 0), bool)
 
     # ------------------------------------------------------------------ fitting
     def fit(self, episodes: Episodes) -> StalenessGuard:
@@ -170,31 +172,62 @@ class StalenessGuard:
         self._steady = ~self.noisy_ & ~exempt
         self.quantum_ = np.zeros(len(dim_names)) if quanta is None else np.asarray(quanta, float)
         """(D,) each channel's smallest typical nominal change (its resolution)."""
-        self._hist = np.zeros((MOVING_WINDOW, len(dim_names)))
-        self._n_hist = 0
         limit = np.ceil(self.margin * runs).astype(np.int64) + self.extra_steps
         self.limit_ = np.where(exempt, np.iinfo(np.int64).max, limit)
-        d = len(dim_names)
-        self._run = np.zeros(d, np.int64)
-        self._prev = np.zeros(d, np.float64)
-        self._diff = np.zeros(d, np.float64)
-        self._same = np.zeros(d, bool)
-        self.frozen = np.zeros(d, bool)
-        self._has_prev = False
+        self._alloc(1)
         self._last_ts: float | None = None
+
+    def _alloc(self, n: int) -> None:
+        """Per-stream state for ``n`` streams, all reset."""
+        d = len(self.dim_names_)
+        self._n = n
+        self._run = np.zeros((n, d), np.int64)
+        self._prev = np.zeros((n, d), np.float64)
+        self._hist = np.zeros((MOVING_WINDOW, n, d))
+        self._n_hist = np.zeros(n, np.int64)
+        self._has_prev = np.zeros(n, bool)
+        self._frozen = np.zeros((n, d), bool)
+        self._all = np.ones(n, bool)
+        self._rows = np.arange(n)
+        self._kernel = None
+
+    def use_kernel(self) -> None:
+        """Step one stream with the compiled guard of the fused backend
+        (:mod:`rapt.monitor.fused.staleness`, needs numba); the flags are the same."""
+        from rapt.monitor.fused.staleness import guard_step, warm_up
+
+        warm_up()
+        if self._n == 1:
+            self._kernel = guard_step
+
+    def for_streams(self, n: int) -> StalenessGuard:
+        """A copy of this fitted guard that streams ``n`` robots at once (:meth:`step_batch`)."""
+        self._check_fitted()
+        if int(n) != n or n < 1:
+            raise ConfigError(f"StalenessGuard.for_streams(n={n!r}): n must be an integer >= 1")
+        guard = StalenessGuard.from_dict(self.to_dict())
+        guard._alloc(int(n))
+        return guard
+
+    @property
+    def frozen(self) -> np.ndarray:
+        """Channels flagged at the last step: (D,) for one stream, (N, D) for :meth:`for_streams`."""
+        return self._frozen[0] if getattr(self, "_n", 1) == 1 else self._frozen
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "limit_"):
             raise NotFittedError("StalenessGuard is not fitted: call fit(nominal_episodes) first")
 
     # ------------------------------------------------------------------ streaming
-    def reset(self) -> None:
-        """Start a new episode: forget the previous value and timestamp."""
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Start a new episode (every stream, or those where ``mask`` (N,) is True): forget the
+        previous value and timestamp."""
         self._check_fitted()
-        self._run[:] = 0
-        self._n_hist = 0
-        self.frozen[:] = False
-        self._has_prev = False
+        sel = slice(None) if mask is None else np.asarray(mask, bool)
+        self._run[sel] = 0
+        self._n_hist[sel] = 0
+        self._frozen[sel] = False
+        self._has_prev[sel] = False
         self._last_ts = None
 
     def step(self, obs: Any, timestamp: float | None = None) -> str | None:
@@ -209,30 +242,84 @@ class StalenessGuard:
             x = np.asarray(obs, dtype=np.float64).reshape(-1)
         except (TypeError, ValueError, OverflowError):
             return reason
-        if x.shape != self._prev.shape or not np.isfinite(x).all():
+        if self._n != 1 or x.shape != (len(self.dim_names_),) or not np.isfinite(x).all():
             return reason
-        if self._has_prev:
-            np.subtract(x, self._prev, out=self._diff)
-            np.abs(self._diff, out=self._diff)
-            np.less_equal(self._diff, self.atol, out=self._same)
+        frozen = self._advance(x[None], self._all)[0]
+        return reason or frozen
+
+    def step_batch(self, obs: np.ndarray, active: np.ndarray | None = None) -> list[str | None]:
+        """Check one observation of every stream, ``obs`` (N, D) finite; rows where ``active``
+        (N,) is False (bad input the monitor flags itself) are skipped and keep their counters.
+        The reason per stream, or None where fine. Timestamps are :meth:`step`'s alone."""
+        self._check_fitted()
+        x = np.asarray(obs, dtype=np.float64).reshape(self._n, len(self.dim_names_))
+        act = np.isfinite(x).all(axis=1)
+        if active is not None:
+            act &= np.asarray(active, bool)
+        return self._advance(x, act)
+
+    def _advance(self, x: np.ndarray, act: np.ndarray) -> list[str | None]:
+        """One step of the streams in ``act`` (N,): run counters, recent history, flags."""
+        if self._kernel is not None and act is self._all:
+            n = self._kernel(x[0], self._prev[0], self._run[0], self._hist[:, 0], self._n_hist,
+                             self._has_prev, self.limit_, self.noisy_, self._steady, self.exempt_,
+                             self.quantum_, self.atol, MOVING_QUANTA, self._frozen[0])  # fmt: skip
+            return [None] if n == 0 else self._reasons(self._frozen, act)
+        same = np.abs(x - self._prev) <= self.atol
+        if act is self._all or act.all():  # the usual step: every stream has a reading
+            if self._n == 1:  # one robot (the Monitor): scalar bookkeeping
+                if not self._has_prev[0]:
+                    same[:] = False  # a first reading starts at run 0
+                    self._has_prev[0] = True
+                k = int(self._n_hist[0])
+                if k == 0:
+                    self._hist[:, 0] = x[0]  # a new episode: its history is its first value
+                self._hist[k % MOVING_WINDOW, 0] = x[0]
+                self._n_hist[0] = k + 1
+            else:
+                same &= self._has_prev[:, None]
+                self._has_prev[:] = True
+                self._record(x, self._rows)
             self._run += 1
-            self._run *= self._same  # a change restarts the run at 0
-        self._prev[:] = x
-        self._has_prev = True
-        self._hist[self._n_hist % MOVING_WINDOW] = x
-        self._n_hist += 1
-        np.greater(self._run, self.limit_, out=self.frozen)
-        self.frozen &= self.noisy_ | self._steady_frozen(self.frozen)
-        if reason is None and self.frozen.any():
-            idx = np.flatnonzero(self.frozen)
+            self._run *= same  # a change restarts the run at 0
+            self._prev[:] = x
+        else:
+            has = self._has_prev & act
+            self._run = np.where(has[:, None], (self._run + 1) * same, self._run)
+            self._prev[act] = x[act]
+            self._has_prev |= act
+            self._record(x, np.flatnonzero(act))
+        over = self._run > self.limit_
+        frozen = over & (self.noisy_ | self._steady_frozen(over))
+        if act is self._all:
+            self._frozen[:] = frozen
+        else:
+            self._frozen[act] = frozen[act]
+        return self._reasons(frozen, act)
+
+    def _reasons(self, frozen: np.ndarray, act: np.ndarray) -> list[str | None]:
+        out: list[str | None] = [None] * self._n
+        if not frozen.any():
+            return out
+        for i in np.flatnonzero(act & frozen.any(axis=1)):
+            idx = np.flatnonzero(frozen[i])
             j = int(idx[0])
             more = f" (and {len(idx) - 1} more)" if len(idx) > 1 else ""
-            reason = (
-                f"frozen input: channel {self.dim_names_[j]!r} unchanged for {int(self._run[j])} "
+            out[i] = (
+                f"frozen input: channel {self.dim_names_[j]!r} unchanged for {int(self._run[i, j])} "
                 f"steps, longer than its nominal maximum {int(self.max_run_[j])} "
                 f"(limit {int(self.limit_[j])}){more}"
             )
-        return reason
+        return out
+
+    def _record(self, x: np.ndarray, rows: np.ndarray) -> None:
+        """Write the readings of ``rows`` into the recent history (a new episode's first reading
+        fills its whole window)."""
+        first = rows[self._n_hist[rows] == 0]
+        if first.size:
+            self._hist[:, first] = x[first]
+        self._hist[self._n_hist[rows] % MOVING_WINDOW, rows] = x[rows]
+        self._n_hist[rows] += 1
 
     def flags(self, obs: np.ndarray) -> np.ndarray:
         """(T,) bool: the steps of one whole episode ``obs`` (T, D) this guard flags, streamed
@@ -240,20 +327,18 @@ class StalenessGuard:
         self.reset()
         return np.array([self.step(x) is not None for x in np.asarray(obs)], dtype=bool)
 
-    def _steady_frozen(self, over: np.ndarray) -> np.ndarray | bool:
-        """Which steady channels past their limit count as frozen (module docstring)."""
+    def _steady_frozen(self, over: np.ndarray) -> np.ndarray:
+        """(N, D): which steady channels past their limit count as frozen (module docstring)."""
         cand = over & self._steady
         if not cand.any():
-            return False
-        others = int(self._steady.sum()) - 1
-        recent = self._hist[: min(self._n_hist, MOVING_WINDOW)]
-        spread = recent.max(axis=0) - recent.min(axis=0)
-        moving = int(np.sum(self._steady & (spread > MOVING_QUANTA * self.quantum_)))
-        if others > 0 and moving > 0.5 * others:  # the rest of the robot moves, this one not
             return cand
-        if not (self.noisy_ & ~self.exempt_).any() and bool(over[~self.exempt_].all()):
-            return cand  # nothing noisy to tell rest from a frozen input, and all of it froze
-        return False
+        others = int(self._steady.sum()) - 1
+        spread = self._hist.max(axis=0) - self._hist.min(axis=0)
+        moving = np.sum(self._steady & (spread > MOVING_QUANTA * self.quantum_), axis=1)
+        rest_moves = (others > 0) & (moving > 0.5 * others)  # the rest moves, this one not
+        # nothing noisy to tell rest from a frozen input, and all of it froze
+        all_froze = (not (self.noisy_ & ~self.exempt_).any()) & over[:, ~self.exempt_].all(axis=1)
+        return cand & (rest_moves | all_froze)[:, None]
 
     def _check_timestamp(self, timestamp: float | None) -> str | None:
         if timestamp is None:

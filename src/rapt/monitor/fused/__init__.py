@@ -12,6 +12,7 @@ persistence and latching. One module per job:
 * :mod:`~rapt.monitor.fused.network`: the network step, layer by layer of the architecture spec;
 * :mod:`~rapt.monitor.fused.rule`: the transcription of :func:`rapt.calibrate.rule.decide`;
 * :mod:`~rapt.monitor.fused.step`: :func:`fused_step`, which joins them;
+* :mod:`~rapt.monitor.fused.staleness`: the staleness guard's step for one robot;
 * :mod:`~rapt.monitor.fused.layout` and :mod:`~rapt.monitor.fused.packing`: the buffers, the
   weight packing and :class:`FusedStep`, the adapter to the monitor's state.
 
