@@ -37,10 +37,10 @@ from rich.table import Table  # noqa: E402
 
 from rapt.calibrate import Calibration, GateConfig, fit_calibration  # noqa: E402
 from rapt.checkpoint import Checkpoint  # noqa: E402
+from rapt.data import Episodes  # noqa: E402
 from rapt.data.normalize import Normalizer  # noqa: E402
 from rapt.model import parameter_count, preset  # noqa: E402
 from rapt.model.network import RaptNet, gaussian_nll  # noqa: E402
-from rapt.data import Episodes  # noqa: E402
 from rapt.monitor import BatchMonitor, Monitor, Scorer  # noqa: E402
 from rapt.monitor.staleness import StalenessGuard  # noqa: E402
 
