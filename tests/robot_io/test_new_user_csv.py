@@ -401,3 +401,9 @@ def test_score_catches_a_frozen_channel_by_default_and_no_staleness_turns_it_off
     flagged = lambda p: json.loads(p.read_text())["gates"].get(  # noqa: E731
         "data_quality", {}).get("anomalous_steps", 0)  # fmt: skip
     assert flagged(on) > 100 and flagged(off) == 0
+    # the event says which channel froze, in the JSON and on the replay's alarm line
+    name = eps.dim_names[1]
+    frozen = [e for e in json.loads(on.read_text())["events"] if e["data_quality"]]
+    assert frozen and f"channel {name!r} unchanged" in frozen[0]["data_quality"]
+    r = cli("monitor", osc_ckpt_dir, "--replay", log)
+    assert r.returncode == 0 and f"frozen input: channel {name!r}" in r.out

@@ -158,9 +158,10 @@ def event_line(e: dict, clock_ns: int | None = None) -> str:
     fired = f" {', '.join(e['triggered'][:5])}" if e["triggered"] else ""
     peak = ("unscorable input" if e["peak_risk"] is None
             else f"peak risk {e['peak_risk']:.2f}")  # fmt: skip
+    quality = f"; {e['data_quality']}" if e.get("data_quality") else ""
     return (
         f"alarm at {e['start_s']:.2f} s{when} for {duration(e['duration_s'])}: {peak} "
-        f"at {e['peak_s']:.2f} s ({e['gate']}){fired}"
+        f"at {e['peak_s']:.2f} s ({e['gate']}){fired}{quality}"
     )
 
 

@@ -33,6 +33,9 @@ class AlarmEvent:
     triggered: tuple[str, ...]
     """Channels that fired during the event, first seen first."""
     steps: int = 0
+    data_quality: str | None = None
+    """The first data-quality reason of the event (a frozen channel, a stale timestamp, bad
+    input), naming the channel; None when only the gates fired."""
 
     @property
     def duration_s(self) -> float:
@@ -49,6 +52,7 @@ class AlarmEvent:
             "peak_s": self.peak_s,
             "gate": self.gate,
             "triggered": list(self.triggered),
+            "data_quality": self.data_quality,
         }
 
 
@@ -71,6 +75,8 @@ class EventTracker:
                 ev = self._open = AlarmEvent(t_s, t_s + self.dt, v.risk, t_s, v.gate, ())
             ev.steps += 1
             ev.end_s = t_s + self.dt
+            if ev.data_quality is None and v.data_quality:
+                ev.data_quality = v.data_quality
             if v.risk > ev.peak_risk:
                 ev.peak_risk, ev.peak_s, ev.gate = v.risk, t_s, v.gate
             new = [c for c in v.triggered if c not in ev.triggered]
