@@ -8,8 +8,10 @@ from rapt.evaluate.report import episode_streams
 
 
 def _frozen_from(test_set, start: int):
-    """The first nominal test episode with channel 0 stuck from ``start``."""
+    """A copy of the first nominal test episode with channel 0 stuck from ``start`` (the
+    session's ``test_set`` is shared by other tests: never written to)."""
     ep = test_set.select([0])
+    ep.obs[0] = ep.obs[0].copy()
     ep.obs[0][start:, 0] = ep.obs[0][start, 0]
     return ep
 
