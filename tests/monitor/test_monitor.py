@@ -190,6 +190,14 @@ def test_batch_monitor_flags_the_frozen_environment_alone_as_the_single_monitor_
     v = batch.step(obs[:, 199], act[:, 199])
     assert v.reason[1] is None and not v.is_anomaly[1]
     assert BatchMonitor.from_checkpoint(dynamics_dir, num_envs=3).staleness is None
+    # a Monitor over a guarded batch runs one guard, its own: the batch's is handed over
+    inner = BatchMonitor.from_checkpoint(dynamics_dir, check_staleness=True)
+    guard = inner.staleness
+    wrapped = Monitor(inner, backend="numpy")
+    assert inner.staleness is None and wrapped._guard is guard
+    assert [bool(wrapped.step(obs[1, t], act[1, t]).data_quality) for t in range(200)] == alone
+    assert Monitor(BatchMonitor.from_checkpoint(dynamics_dir, check_staleness=True),
+                   check_staleness=False)._guard is None  # fmt: skip
 
 
 def test_persistence_and_latching_match_offline_and_hold_until_clear(dynamics_ckpt, test_set, tmp_path):

@@ -177,3 +177,12 @@ def test_the_compiled_guard_flags_the_same_steps_as_the_numpy_reference():
         np.testing.assert_array_equal(a, b)
         flagged += int(a.sum())
     assert flagged > 0
+
+
+def test_a_guard_for_several_streams_refuses_the_single_stream_calls(tiny_episodes):
+    """step() and use_kernel() stream one robot: on a for_streams(n) guard they say so."""
+    guard = StalenessGuard().fit(tiny_episodes).for_streams(2)
+    with pytest.raises(ConfigError, match="step_batch"):
+        guard.step(tiny_episodes.obs[0][0])
+    with pytest.raises(ConfigError, match="one robot"):
+        guard.use_kernel()

@@ -216,15 +216,13 @@ def with_staleness(streams: list[dict[str, np.ndarray]], eps: Episodes,
 
 def _gates_only(streams: list[dict[str, np.ndarray]], eps: Episodes, cal) -> dict[str, Any]:
     """The same row without the staleness guard: false-alarm events and faults caught."""
-    from rapt.calibrate.alarms import count_alarms
+    from rapt.evaluate.report import deployment_metrics
 
-    risk = [s.get("gate_risk", s["risk"]) for s in streams]
-    nom = [{"risk": r} for r, y in zip(risk, eps.labels) if y == 0]
-    fau = [max(int(o), 0) for o, y in zip(eps.onsets, eps.labels) if y == 1]
-    caught = [bool((r[o:] > 1.0).any()) for r, o in
-              zip([r for r, y in zip(risk, eps.labels) if y == 1], fau)]  # fmt: skip
-    return {"false_alarm_events": count_alarms(nom, eps.dt, cal.config.event_gap_s).events,
-            "caught_after_onset": float(np.mean(caught)) if caught else float("nan")}
+    gates = [{k: v for k, v in s.items() if k != "staleness"} | {"risk": s.get("gate_risk", s["risk"])}
+             for s in streams]  # fmt: skip
+    m = deployment_metrics(gates, eps, cal)
+    return {"false_alarm_events": m["false_alarm_events"],
+            "caught_after_onset": m["caught_after_onset"]}
 
 
 def _metrics(cal, tr: list, eps: Episodes) -> dict[str, Any]:
@@ -294,18 +292,22 @@ def protocol_b_online(ckpt, deploy: Episodes, sets: dict[str, tuple[Episodes, li
     order, each scored by the calibration in force when it ran and offered afterwards."""
     from rapt.calibrate.online import OnlineAdaptation
     from rapt.evaluate.report import deployment_metrics
+    from rapt.evaluate.report import with_staleness as fold
     from rapt.monitor.calibrate import deployment_traces
 
     fit_on, _, _, _ = deployment_traces(ckpt, deploy)
     online = OnlineAdaptation(ckpt.require_calibration(), fit_on, config, dt=deploy.dt)
     order = [(k, i) for k in ("nominal", "faulted") for i in range(len(sets[k][1]))]
     order = [order[j] for j in np.random.default_rng(order_seed).permutation(len(order))]
+    staleness = online.calibration.staleness  # the simulation's guard: refits keep it
+    flags = {k: None if staleness is None else _flags(sets[k][0], staleness) for k in sets}
     streams: dict[str, list] = {k: [None] * len(sets[k][1]) for k in ("nominal", "faulted")}
     taken = {"nominal": 0, "faulted": 0}
     for kind, i in order:
         trace = sets[kind][1][i]
         s = online.calibration.stream([trace])[0]
-        with_staleness([s], sets[kind][0].select([i]), online.calibration.staleness)
+        if flags[kind] is not None:
+            fold([s], [flags[kind][i]])
         streams[kind][i] = s
         taken[kind] += online.offer(trace, s)
     cal = online.calibration

@@ -51,6 +51,15 @@ class BatchVerdict:
     reason: list[str | None]
 
 
+def _staleness_guard(calibration: Calibration):
+    """The calibration's fitted :class:`~rapt.monitor.staleness.StalenessGuard` (one stream)."""
+    from rapt.monitor.staleness import StalenessGuard
+
+    if calibration.staleness is None:
+        raise NotFittedError("calibration has no staleness statistics; run 'rapt calibrate' again")
+    return StalenessGuard.from_dict(calibration.staleness)
+
+
 class BatchMonitor:
     """Monitor N parallel environments, with per-environment resets."""
 
@@ -72,11 +81,7 @@ class BatchMonitor:
         """With ``check_staleness``: the staleness guard streaming every environment (a channel
         frozen for longer than in nominal calibration alarms, with the reason); else None."""
         if check_staleness:
-            from rapt.monitor.staleness import StalenessGuard
-
-            if calibration.staleness is None:
-                raise NotFittedError("calibration has no staleness statistics; run 'rapt calibrate' again")
-            self.staleness = StalenessGuard.from_dict(calibration.staleness).for_streams(num_envs)
+            self.staleness = _staleness_guard(calibration).for_streams(num_envs)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, num_envs: int = 1,
@@ -212,15 +217,11 @@ class Monitor:
         self._batch = batch
         self.dim_names = batch.dim_names
         self.calibration = batch.calibration
-        self._guard = None
+        # one guard per stream, the monitor's (it also checks timestamps): a batch's is taken over
+        owned, batch.staleness = batch.staleness, None
         if check_staleness is None:  # on wherever the calibration measured its nominal runs
             check_staleness = batch.calibration.staleness is not None
-        if check_staleness:
-            from rapt.monitor.staleness import StalenessGuard
-
-            if batch.calibration.staleness is None:
-                raise NotFittedError("calibration has no staleness statistics; run 'rapt calibrate' again")
-            self._guard = StalenessGuard.from_dict(batch.calibration.staleness)
+        self._guard = (owned or _staleness_guard(batch.calibration)) if check_staleness else None
         self._latency = None
         if check_latency:
             self._latency = _latency_detector(batch)

@@ -194,11 +194,13 @@ class StalenessGuard:
     def use_kernel(self) -> None:
         """Step one stream with the compiled guard of the fused backend
         (:mod:`rapt.monitor.fused.staleness`, needs numba); the flags are the same."""
+        if self._n != 1:
+            raise ConfigError("use_kernel(): the compiled guard streams one robot; a guard from "
+                              "for_streams(n) steps with numpy")
         from rapt.monitor.fused.staleness import guard_step, warm_up
 
         warm_up()
-        if self._n == 1:
-            self._kernel = guard_step
+        self._kernel = guard_step
 
     def for_streams(self, n: int) -> StalenessGuard:
         """A copy of this fitted guard that streams ``n`` robots at once (:meth:`step_batch`)."""
@@ -212,7 +214,7 @@ class StalenessGuard:
     @property
     def frozen(self) -> np.ndarray:
         """Channels flagged at the last step: (D,) for one stream, (N, D) for :meth:`for_streams`."""
-        return self._frozen[0] if getattr(self, "_n", 1) == 1 else self._frozen
+        return self._frozen[0] if self._n == 1 else self._frozen
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "limit_"):
@@ -237,12 +239,15 @@ class StalenessGuard:
         monitor flags them itself) and leave the run counters as they were.
         """
         self._check_fitted()
+        if self._n != 1:
+            raise ConfigError(f"step() streams one robot; this guard streams {self._n}: use "
+                              "step_batch(obs) with obs (N, D)")
         reason = self._check_timestamp(timestamp)
         try:
             x = np.asarray(obs, dtype=np.float64).reshape(-1)
         except (TypeError, ValueError, OverflowError):
             return reason
-        if self._n != 1 or x.shape != (len(self.dim_names_),) or not np.isfinite(x).all():
+        if x.shape != (len(self.dim_names_),) or not np.isfinite(x).all():
             return reason
         frozen = self._advance(x[None], self._all)[0]
         return reason or frozen
